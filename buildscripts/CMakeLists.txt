@@ -75,7 +75,7 @@ endif()
 
 # Sources common to both FMUs, by name, for the SourceFiles / buildDescription.
 set(COMMON_SOURCE_NAMES "")
-foreach(f IN LISTS CORE_SOURCES ITEMS "${FMI_DIR}/fmu_instance.c")
+foreach(f IN LISTS CORE_SOURCES ITEMS "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/acl_adapter.c")
     get_filename_component(name "${f}" NAME)
     list(APPEND COMMON_SOURCE_NAMES "${name}")
 endforeach()
@@ -143,7 +143,8 @@ endif()
 
 foreach(v 2 3)
     set(target ACLFiber_fmi${v})
-    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/fmi${v}Functions.c")
+    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/acl_adapter.c"
+                "${FMI_DIR}/fmi${v}Functions.c")
     target_include_directories(${target} PRIVATE "${FMI_HEADERS}" "${FMI_DIR}" "${GEN_DIR}")
     target_link_libraries(${target} PRIVATE aclcore)
     set_target_properties(${target} PROPERTIES

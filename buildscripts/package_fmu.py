@@ -38,6 +38,7 @@ that are not part of the tree are removed (--no-reference removes the tree).
 
 import argparse
 import io
+import re
 import sys
 import xml.etree.ElementTree as ET
 import zipfile
@@ -80,13 +81,25 @@ def find_sources(names, source_dirs):
     return found
 
 
-def headers(source_dirs, generated):
-    """All headers of the source folders plus the generated one, by name."""
-    found = {}
-    for path in [p for d in source_dirs for p in sorted(d.glob("*.h"))] + [generated / "acl_variables.h"]:
-        if path.name in found:
-            raise PackageError(f"two headers named {path.name}: {found[path.name]} and {path}")
-        found[path.name] = path
+INCLUDE = re.compile(rb'^\s*#\s*include\s+"([^"]+)"', re.M)
+
+
+def headers(sources, source_dirs, generated):
+    """The headers the sources include (transitively, `#include "..."`),
+    by name, from the source folders and the generated folder."""
+    dirs = list(source_dirs) + [generated]
+    found, todo = {}, list(sources.values())
+    while todo:
+        for name in INCLUDE.findall(todo.pop().read_bytes()):
+            name = name.decode()
+            if name in found:
+                continue
+            hits = [d / name for d in dirs if (d / name).is_file()]
+            if len(hits) > 1:
+                raise PackageError(f"two headers named {name}: " + ", ".join(map(str, hits)))
+            if hits:  # else a header of the FMI standard (fmpy's c-code folder)
+                found[name] = hits[0]
+                todo.append(hits[0])
     return found
 
 
@@ -103,7 +116,7 @@ def entries(version, generated, source_dirs, binary, platform):
     if not binary.is_file():
         raise PackageError(f"FMI {version} binary not found: {binary}")
     sources = find_sources(listed_sources(generated, version), source_dirs)
-    hdrs = headers(source_dirs, generated)
+    hdrs = headers(sources, source_dirs, generated)
     clash = set(sources) & set(hdrs)
     if clash:
         raise PackageError("file names used twice: " + ", ".join(sorted(clash)))

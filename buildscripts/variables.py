@@ -74,6 +74,20 @@ ENUMERATIONS = {
 # generated header checks that they agree).
 SHAPE_POINTS = 11
 
+# The C side (generate.py c_header): the generated header, the core header it
+# includes, the prefix of its names, the core structs holding the parameters,
+# inputs (None: `core` is an index into the pose[12] of acl_model.h) and
+# outputs, and constants it checks.
+C_PREFIX = "ACL"
+C_HEADER = "acl_variables.h"
+C_CORE_HEADER = "acl_model.h"
+C_STRUCTS = {"parameter": "AclParams", "input": None, "output": "AclOutputs"}
+C_CONSTANT_CHECKS = {"ACL_SHAPE_POINTS": SHAPE_POINTS}
+
+# acl_adapter.c provides derivatives of tibia.F, tibia.M, ligament.force and
+# fiber.force with respect to the pose inputs.
+DIRECTIONAL_DERIVATIVES = True
+
 # FMI logging categories (FMI 2 and FMI 3 LogCategories).
 LOG_CATEGORIES = [
     ("logEvents", "Mode changes, model builds and other events"),
@@ -171,3 +185,39 @@ VARIABLES = [
          type_="Integer"),
     _out("solver.residual", "N", "Largest knot force residual after the last step", "residual"),
 ]
+
+# The FMU is built for one specimen (generate.py --specimen).
+USES_SPECIMEN = True
+
+
+def documentation_html(spec, e):
+    """The model-specific part of documentation/index.html (e: html.escape)."""
+    fibers = ", ".join(f"{i + 1}&nbsp;{e(f.name)}" for i, f in enumerate(spec.fibers))
+    return f"""<p>Built for the specimen <b>{e(spec.name)}</b> with {len(spec.fibers)} fibers: {fibers}.
+The specimen is embedded as <code>resources/specimen.txt</code>; the parameter
+<code>specimen</code> may name another specimen folder or file with the same number
+of fibers. Parameter starts are the model defaults, overridden by the
+<code>parameter</code> lines of the embedded specimen (a runtime specimen's
+<code>parameter</code> lines are not applied: set the FMU parameters).</p>
+
+<h2>Frames, units and signs</h2>
+<ul>
+<li>All values are SI (m, N, N&middot;m, s, kg).</li>
+<li>The femur frame is fixed. The input pose is the tibia frame in the femur frame:
+<code>tibia.r</code> is its origin and <code>tibia.R</code> the rotation tibia&rarr;femur
+(row i, column j): a tibia point p is at r + R p. The specimen was digitized at
+its acquisition pose (the identity unless the specimen file gives
+<code>acquisitionPose</code>).</li>
+<li>The pose set before <code>doStep(t, h)</code> is the pose reached at t + h. With the
+quasistatic solver the outputs after the step are the equilibrium at that pose;
+the implicit solver integrates the dynamics over the step, in internal steps of at
+most <code>maxStep</code>, while the tibia moves to that pose. Inputs set in step mode
+take effect at the next <code>doStep</code>. Outputs read in initialization mode are
+the equilibrium at the initial pose.</li>
+<li>Forces and moments are in the femur frame. <code>tibia.F</code> is the force of the
+ligament on the tibia, <code>tibia.M</code> its moment about the tibia frame origin,
+<code>femur.F</code> the force on the femur.</li>
+<li>Positive fiber force is tension.</li>
+<li>A step whose solver fails returns Discard, logs the reason and leaves the state of
+the previous step.</li>
+</ul>"""

@@ -27,7 +27,7 @@
 #include "geometry.h"
 #include "pose.h"
 #include "spline.h"
-#include "state.h"
+#include "params_state.h"
 #include "vec3.h"
 
 #define BAND_KD 8            /* block pentadiagonal, 3D knots */

@@ -1,7 +1,8 @@
 /* The byte codec of the serialized states: little-endian, field by field, no
  * padding and no pointers, whatever the host's byte order.  model.c writes
- * the model state with it (acl_model_state_write, format in model.c) and
- * fmu_instance.c the FMU state around it (format in fmu_instance.c).
+ * the model state with it (acl_model_state_write, format in model.c), the
+ * knee model its state, fmu_instance.c the FMU state around them (format in
+ * fmu_instance.c) and the adapters their sections of it.
  *
  *   u32 / i32   4 bytes, least significant first (i32: two's complement)
  *   u64         8 bytes, least significant first
@@ -17,8 +18,6 @@
 
 #include <stddef.h>
 #include <stdint.h>
-
-#include "acl_model.h"
 
 /* FNV-1a 64 of n bytes, continuing from h (start: ACL_FNV1A_INIT). */
 #define ACL_FNV1A_INIT UINT64_C(14695981039346656037)
@@ -70,12 +69,5 @@ int acl_sr_fail(AclStateReader *r, const char *fmt, ...)
     __attribute__((format(printf, 2, 3)))
 #endif
     ;
-
-/* The model parameters, every AclParams field in its order: i32 for the
- * int fields, f64 for the double ones (ACL_STATE_PARAMS_BYTES in all).  The
- * reader does not check their ranges (acl_params_check does). */
-#define ACL_STATE_PARAMS_BYTES (5 * 4 + 9 * 8)
-void acl_state_write_params(AclStateWriter *w, const AclParams *p);
-int acl_state_read_params(AclStateReader *r, AclParams *p);
 
 #endif

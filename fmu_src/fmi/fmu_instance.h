@@ -1,11 +1,13 @@
-/* One FMU instance, independent of the FMI version.
+/* One FMU instance, independent of the FMI version and of the model.
  *
  * fmi2Functions.c and fmi3Functions.c translate the FMI API onto these
- * functions; everything else (the state machine, parameter and input storage,
- * generic get/set by value reference through the generated table in
- * acl_variables.h, building and stepping the core model, logging, resources)
- * lives here.  No FMI types here, and no global state: every instance owns
- * all it uses, so instances may run side by side and in threads.
+ * functions; fmu_instance.c holds the state machine, logging, resources,
+ * generic get/set by value reference through the model's generated variable
+ * table, and the FMU state objects.  The model behind the instance (its
+ * parameters, inputs, outputs and stepping) is reached through the adapter
+ * functions of fmu_model.h, one adapter per FMU.  No FMI types here, and no
+ * global state: every instance owns all it uses, so instances may run side by
+ * side and in threads.
  *
  * The status values equal fmi2Status and fmi3Status (OK .. Fatal). */
 #ifndef FMU_INSTANCE_H
@@ -78,6 +80,18 @@ void fmu_log(FmuInstance *in, FmuStatus status, const char *fmt, ...)
 #endif
     ;
 
+/* A debug message, passed on only when the category logAll is enabled. */
+void fmu_log_debug(FmuInstance *in, const char *text);
+
+/* The instance's resource folder (native path, no trailing separator), or
+ * NULL if the importer gave none. */
+const char *fmu_resource_dir(const FmuInstance *in);
+
+/* malloc'ed copies, NULL when out of memory: of s; of a + separator + b (no
+ * separator added if a ends with one). */
+char *fmu_strdup(const char *s);
+char *fmu_join_path(const char *a, const char *b);
+
 /* Checks that call may be made in the current state; logs and returns
  * nonzero if not.  fn names the FMI function in the message. */
 int fmu_illegal_call(FmuInstance *in, FmuCall call, const char *fn);
@@ -124,10 +138,10 @@ FmuStatus fmu_serialize_state(FmuInstance *in, const char *fn, void *state, unsi
 FmuStatus fmu_deserialize_state(FmuInstance *in, const char *fn, const unsigned char *bytes,
                                 size_t size, void **state);
 
-/* Directional derivative of outputs (unknowns) along a seed over the pose
- * inputs (knowns), from the linearized quasistatic equilibrium (FMI 2: one
- * element per value reference; FMI 3: whole variables).  Provided for
- * tibia.F, tibia.M, ligament.force and fiber.force. */
+/* Directional derivative of outputs (unknowns) along a seed over inputs
+ * (knowns) (FMI 2: one element per value reference; FMI 3: whole variables),
+ * computed by the model (fmu_model_directional_derivative); an error if the
+ * model provides none. */
 FmuStatus fmu_directional_derivative(FmuInstance *in, const char *fn, const unsigned int unknowns[],
                                      size_t nUnknowns, const unsigned int knowns[], size_t nKnowns,
                                      const double seed[], size_t nSeed, double sensitivity[],

@@ -273,13 +273,16 @@ def fix_checksum(data):
 
 
 def layout(data):
-    """Offsets of the fields of a serialized state (fmu_instance.c)."""
+    """Offsets of the fields of a serialized state (fmu_instance.c, and the
+    ligament's section of it: acl_adapter.c)."""
     (token_len,) = struct.unpack_from("<I", data, 36)
-    o = {"version": 12, "double": 16, "size": 24, "token": 40, "fibers": 40 + token_len}
-    o["knots"] = o["fibers"] + 4
-    o["fmi_state"] = o["knots"] + 4
+    o = {"version": 12, "double": 16, "size": 24, "token": 40}
+    o["fmi_state"] = o["token"] + token_len
     o["time"] = o["fmi_state"] + 4 + 8
-    o["pose"] = o["time"] + 8 + 4
+    o["section"] = o["time"] + 8 + 8
+    o["fibers"] = o["section"]
+    o["knots"] = o["fibers"] + 4
+    o["pose"] = o["knots"] + 4 + 4
     o["specimen"] = o["pose"] + 96 + 92
     (spec_len,) = struct.unpack_from("<I", data, o["specimen"])
     o["model"] = o["specimen"] + 4 + spec_len + 8
@@ -512,11 +515,11 @@ def test_bad_states_refused_and_instance_unaffected(version, md, unzipped, poses
         d[offset:offset + len(raw)] = raw
         return fix_checksum(bytes(d)) if fix else bytes(d)
 
-    token = good[o["token"]:o["fibers"]]
+    token = good[o["token"]:o["fmi_state"]]
     other_token = token.replace(b"a", b"b") if b"a" in token else token.replace(b"1", b"2")
     nan_knot = patched(o["model_x"] + 8 * 5, struct.pack("<d", float("nan")))
     bad = {
-        "garbage": (rng.integers(0, 256, len(good), dtype=np.uint8).tobytes(), "not an ACLFiber FMU state"),
+        "garbage": (rng.integers(0, 256, len(good), dtype=np.uint8).tobytes(), "not a state of this FMU"),
         "ten bytes": (good[:10], "too short"),
         "empty": (b"", "too short"),
         "one byte short": (good[:-1], "truncated"),
@@ -525,7 +528,7 @@ def test_bad_states_refused_and_instance_unaffected(version, md, unzipped, poses
         "flipped bit": (patched(o["model_x"] + 100, bytes([good[o["model_x"] + 100] ^ 4]), fix=False),
                         "checksum"),
         "other token": (patched(o["token"], other_token), "another FMU"),
-        "version 2": (patched(o["version"], struct.pack("<I", 2)), "version 2"),
+        "version 3": (patched(o["version"], struct.pack("<I", 3)), "version 3"),
         "double check": (patched(o["double"], struct.pack("<d", 1.25)), "1.5"),
         "byte order": (patched(8, struct.pack(">I", 0x01020304)), "byte-order"),
         "fibers": (patched(o["fibers"], struct.pack("<I", 9)), "fibers"),
