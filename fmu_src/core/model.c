@@ -1012,6 +1012,72 @@ static void tibial_blocks(const AclModel *m, int f, double Ett[9], double *Eft)
     }
 }
 
+/* Y = E_ff^-1 E_ft (3 columns of nb = 3 (M - 2)) for fiber f, its Hessian
+ * assembled in bandRaw.  A buckled fiber may turn about its chord at no cost
+ * (a null vector of E_ff that E_ft is orthogonal to at equilibrium), hence
+ * the smallest shift that factorizes.  A fiber at a saddle (straight at zero
+ * tension with a curved rest shape: bending alone makes straight unstable,
+ * the point where a bowed fiber becomes taut) has an indefinite E_ff; its
+ * response is then solved densely, with partial pivoting.  Nonzero if E_ff
+ * is singular. */
+static int free_knot_response(AclModel *m, int f, const double *Eft, double *Y)
+{
+    const int nb = 3 * (m->M - 2);
+    for (double shift = 0.0; shift <= 1e-6; shift = shift == 0.0 ? 1e-14 : 10.0 * shift)
+        if (factorize(m, f, shift, NULL)) {
+            for (int c = 0; c < 3; c++) {
+                double *col = Y + (size_t)c * (size_t)nb;
+                for (int i = 0; i < nb; i++) col[i] = Eft[3 * i + c];
+                acl_band_solve(&m->bandWork[f], col);
+            }
+            return 0;
+        }
+    const AclBand *E = &m->bandRaw[f];
+    const size_t n = (size_t)nb;
+    double *A = malloc(n * (n + 3) * sizeof(double)), scale = acl_band_max_block_trace(E);
+    if (!A) return 1;
+    double *B = A + n * n; /* n x 3, row-major */
+    for (size_t i = 0; i < n; i++) {
+        for (size_t j = 0; j < n; j++) A[i * n + j] = acl_band_get(E, (int)i, (int)j);
+        for (int c = 0; c < 3; c++) B[3 * i + (size_t)c] = Eft[3 * i + (size_t)c];
+    }
+    for (size_t k = 0; k < n; k++) {
+        size_t p = k;
+        for (size_t i = k + 1; i < n; i++)
+            if (fabs(A[i * n + k]) > fabs(A[p * n + k])) p = i;
+        if (!(fabs(A[p * n + k]) > 1e-14 * scale)) {
+            free(A);
+            return 1;
+        }
+        if (p != k) {
+            for (size_t j = 0; j < n; j++) {
+                double t = A[k * n + j];
+                A[k * n + j] = A[p * n + j];
+                A[p * n + j] = t;
+            }
+            for (int c = 0; c < 3; c++) {
+                double t = B[3 * k + (size_t)c];
+                B[3 * k + (size_t)c] = B[3 * p + (size_t)c];
+                B[3 * p + (size_t)c] = t;
+            }
+        }
+        for (size_t i = k + 1; i < n; i++) {
+            double l = A[i * n + k] / A[k * n + k];
+            if (l == 0.0) continue;
+            for (size_t j = k; j < n; j++) A[i * n + j] -= l * A[k * n + j];
+            for (int c = 0; c < 3; c++) B[3 * i + (size_t)c] -= l * B[3 * k + (size_t)c];
+        }
+    }
+    for (size_t k = n; k-- > 0;)
+        for (int c = 0; c < 3; c++) {
+            double v = B[3 * k + (size_t)c];
+            for (size_t j = k + 1; j < n; j++) v -= A[k * n + j] * Y[(size_t)c * n + j];
+            Y[(size_t)c * n + k] = v / A[k * n + k];
+        }
+    free(A);
+    return 0;
+}
+
 int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
 {
     const int N = m->N, M = m->M, nb = 3 * (M - 2);
@@ -1036,26 +1102,13 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
         tibial_blocks(m, f, Ett, Eft);
         memcpy(Kc, Ett, sizeof Kc);
         if (M > 2) {
-            /* Y = E_ff^-1 E_ft, column by column.  A buckled fiber may turn
-             * about its chord at no cost (a null vector of E_ff that E_ft is
-             * orthogonal to at equilibrium), hence the smallest shift that
-             * factorizes. */
             objective(m, m->x, f, f + 1, NULL, 1);
-            double shift = 0.0;
-            while (!factorize(m, f, shift, NULL)) {
-                shift = shift == 0.0 ? 1e-14 : 10.0 * shift;
-                if (shift > 1e-6) {
-                    snprintf(err, errLen, "fiber %d: its stiffness matrix is not positive semidefinite", f + 1);
-                    m->h = hSave;
-                    free(Y);
-                    free(Eft);
-                    return 1;
-                }
-            }
-            for (int c = 0; c < 3; c++) {
-                double *col = Y + (size_t)c * (size_t)nb;
-                for (int i = 0; i < nb; i++) col[i] = Eft[3 * i + c];
-                acl_band_solve(&m->bandWork[f], col);
+            if (free_knot_response(m, f, Eft, Y)) {
+                snprintf(err, errLen, "fiber %d: its stiffness matrix is singular", f + 1);
+                m->h = hSave;
+                free(Y);
+                free(Eft);
+                return 1;
             }
             /* Kc = Ett - Eft^T Y */
             for (int r = 0; r < 3; r++)
