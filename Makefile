@@ -29,8 +29,10 @@ test: fmu sanitize
 	ctest --test-dir $(BUILD) --output-on-failure
 	ACL_REQUIRE_FMU=1 $(PY) -m pytest -q tests/python
 
-# The C tests again, and the FMI-interface and PROM tests through FMUs, built
-# with AddressSanitizer and UndefinedBehaviorSanitizer (any finding fails).
+# The C tests again, and the FMI-interface, PROM, state, derivative and knee
+# tests and a short coupled drawer test (aclfiber drawer: both FMUs, the
+# stiffness-corrected coupling) through FMUs built with AddressSanitizer and
+# UndefinedBehaviorSanitizer (any finding fails).
 # Python is not built with ASan, so its runtime is preloaded and leak
 # detection is left to the C tests.
 SAN_PRELOAD = $(shell gcc -print-file-name=libasan.so):$(shell gcc -print-file-name=libubsan.so)
@@ -45,7 +47,11 @@ sanitize: setup
 	LD_PRELOAD=$(SAN_PRELOAD) ASAN_OPTIONS=detect_leaks=0 ACL_REQUIRE_FMU=1 \
 	    ACL_FMU_DIR=$(abspath $(BUILD_SAN))/dist \
 	    $(PY) -m pytest -q tests/python/test_fmu_interface.py tests/python/test_prom.py \
-	        tests/python/test_fmu_state.py tests/python/test_directional_derivatives.py
+	        tests/python/test_fmu_state.py tests/python/test_directional_derivatives.py \
+	        tests/python/test_knee_fmu.py
+	LD_PRELOAD=$(SAN_PRELOAD) ASAN_OPTIONS=detect_leaks=0 ACL_REQUIRE_FMU=1 \
+	    ACL_FMU_DIR=$(abspath $(BUILD_SAN))/dist \
+	    $(PY) -m pytest -q tests/python/test_coupling.py -k drawer_command
 
 clean:
 	rm -rf $(BUILD) $(BUILD_SAN) dist results

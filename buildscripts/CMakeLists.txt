@@ -1,11 +1,16 @@
-# Builds the ACLFiber FMUs (FMI 2.0 and FMI 3.0 co-simulation) for one specimen.
+# Builds the ACLFiber FMUs (FMI 2.0 and FMI 3.0 co-simulation) for one specimen,
+# and the ACLKnee FMUs (the knee model the ligament is coupled to).
 #
 #   cmake -S buildscripts -B build -DSPECIMEN=<abs specimen folder> \
 #         -DPython3_EXECUTABLE=<python with fmpy and the aclfiber package>
-#   cmake --build build                  # core library, both FMU binaries, C tests
-#   cmake --build build --target fmus    # dist/ACLFiber_fmi2.fmu, dist/ACLFiber_fmi3.fmu
-#                                        # and the FMI cross-check tree dist/cross-check
+#   cmake --build build                  # core libraries, the FMU binaries, C tests
+#   cmake --build build --target fmus    # dist/ACLFiber_fmi2.fmu, dist/ACLFiber_fmi3.fmu,
+#                                        # the FMI cross-check tree dist/cross-check,
+#                                        # dist/ACLKnee_fmi2.fmu, dist/ACLKnee_fmi3.fmu and
+#                                        # the SSP of the two coupled, dist/ACLDrawer.ssp
 #
+# Both FMUs share the FMI layer (fmu_src/fmi: fmu_instance.c, fmi2/3Functions.c);
+# each links its adapter (acl_adapter.c, knee_adapter.c) and its core.
 # generate.py writes the model descriptions, the build description, the C
 # header acl_variables.h and the documentation from variables.py and the
 # specimen into build/generated (at configure time, and again at build time
@@ -119,6 +124,40 @@ if(UNIX)
 endif()
 add_dependencies(aclcore acl_generated)
 
+# The knee: its core (with the state codec of the ligament's core) and its
+# generated files in build/knee/generated.
+set(KNEE_DIR "${ACL_REPO}/fmu_src/knee")
+set(KNEE_GEN_DIR "${CMAKE_BINARY_DIR}/knee/generated")
+file(GLOB KNEE_SOURCES CONFIGURE_DEPENDS "${KNEE_DIR}/*.c")
+set(KNEE_SOURCE_NAMES "")
+foreach(f IN LISTS KNEE_SOURCES ITEMS "${CORE_DIR}/state.c" "${FMI_DIR}/fmu_instance.c"
+        "${FMI_DIR}/knee_adapter.c")
+    get_filename_component(name "${f}" NAME)
+    list(APPEND KNEE_SOURCE_NAMES "${name}")
+endforeach()
+set(KNEE_GENERATE_COMMAND "${Python3_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/generate.py"
+    --model knee --out "${KNEE_GEN_DIR}" --sources ${KNEE_SOURCE_NAMES})
+execute_process(COMMAND ${KNEE_GENERATE_COMMAND} RESULT_VARIABLE rc)
+if(rc)
+    message(FATAL_ERROR "generate.py failed for the knee")
+endif()
+add_custom_command(
+    OUTPUT "${KNEE_GEN_DIR}/generate.stamp"
+    COMMAND ${KNEE_GENERATE_COMMAND}
+    COMMAND "${CMAKE_COMMAND}" -E touch "${KNEE_GEN_DIR}/generate.stamp"
+    DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/generate.py" "${CMAKE_CURRENT_SOURCE_DIR}/variables.py"
+            "${CMAKE_CURRENT_SOURCE_DIR}/knee_variables.py"
+    COMMENT "Generating the knee's model descriptions and knee_variables.h"
+    VERBATIM)
+add_custom_target(knee_generated DEPENDS "${KNEE_GEN_DIR}/generate.stamp")
+
+add_library(kneecore STATIC ${KNEE_SOURCES} "${CORE_DIR}/state.c")
+target_include_directories(kneecore PUBLIC "${KNEE_DIR}" "${CORE_DIR}")
+set_target_properties(kneecore PROPERTIES POSITION_INDEPENDENT_CODE ON C_VISIBILITY_PRESET hidden)
+if(UNIX)
+    target_link_libraries(kneecore PUBLIC m)
+endif()
+
 # ---------------------------------------------------------------------------
 # The FMU binaries: model identifier ACLFiber for both FMI versions, so they
 # are built into separate folders.
@@ -156,6 +195,21 @@ foreach(v 2 3)
         target_link_options(${target} PRIVATE "LINKER:--no-undefined")
     endif()
     add_dependencies(${target} acl_generated)
+
+    set(target ACLKnee_fmi${v})
+    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/knee_adapter.c"
+                "${FMI_DIR}/fmi${v}Functions.c")
+    target_include_directories(${target} PRIVATE "${FMI_HEADERS}" "${FMI_DIR}" "${KNEE_GEN_DIR}")
+    target_link_libraries(${target} PRIVATE kneecore)
+    set_target_properties(${target} PROPERTIES
+        OUTPUT_NAME ACLKnee PREFIX ""
+        C_VISIBILITY_PRESET hidden
+        LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/knee/fmi${v}/binaries/${PLATFORM${v}}"
+        RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/knee/fmi${v}/binaries/${PLATFORM${v}}")
+    if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND NOT ACL_SANITIZE)
+        target_link_options(${target} PRIVATE "LINKER:--no-undefined")
+    endif()
+    add_dependencies(${target} knee_generated)
 endforeach()
 
 # ---------------------------------------------------------------------------
@@ -192,6 +246,29 @@ add_custom_target(fmus
     COMMENT "Packaging the FMUs into ${FMU_OUTPUT_DIR}"
     VERBATIM)
 add_dependencies(fmus ACLFiber_fmi2 ACLFiber_fmi3 acl_generated)
+
+# The knee FMUs: no reference experiment, and the ligament's cross-check tree
+# is left alone.
+add_custom_target(knee_fmus
+    COMMAND "${Python3_EXECUTABLE}" "${CMAKE_CURRENT_SOURCE_DIR}/package_fmu.py"
+            --model-identifier ACLKnee
+            --generated "${KNEE_GEN_DIR}" --sources "${KNEE_DIR}" "${CORE_DIR}" "${FMI_DIR}"
+            --out "${FMU_OUTPUT_DIR}"
+            --binary2 "$<TARGET_FILE:ACLKnee_fmi2>" --platform2 "${PLATFORM2}"
+            --binary3 "$<TARGET_FILE:ACLKnee_fmi3>" --platform3 "${PLATFORM3}"
+            --no-reference --no-cross-check
+    COMMENT "Packaging the knee FMUs into ${FMU_OUTPUT_DIR}"
+    VERBATIM)
+add_dependencies(knee_fmus ACLKnee_fmi2 ACLKnee_fmi3 knee_generated)
+add_dependencies(fmus knee_fmus)
+
+# The coupled drawer test as an SSP file (python/aclfiber/ssp.py): both FMI 2
+# FMUs, connected.
+add_custom_command(TARGET fmus POST_BUILD
+    COMMAND "${Python3_EXECUTABLE}" -m aclfiber.ssp --acl "${FMU_OUTPUT_DIR}/ACLFiber_fmi2.fmu"
+            --knee "${FMU_OUTPUT_DIR}/ACLKnee_fmi2.fmu" --out "${FMU_OUTPUT_DIR}/ACLDrawer.ssp"
+    COMMENT "Writing ${FMU_OUTPUT_DIR}/ACLDrawer.ssp"
+    VERBATIM)
 
 # ---------------------------------------------------------------------------
 # Tests (C unit tests of the core, written in tests/c)

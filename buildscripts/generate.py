@@ -209,7 +209,7 @@ def fmi2_model_description(resolved, token, sources):
     for s in sources:
         ET.SubElement(files, "File", name=s)
     _unit_definitions(root, resolved)
-    types = ET.SubElement(root, "TypeDefinitions")
+    types = ET.SubElement(root, "TypeDefinitions") if V.ENUMERATIONS else None
     for name, items in V.ENUMERATIONS.items():
         st = ET.SubElement(types, "SimpleType", name=name)
         en = ET.SubElement(st, "Enumeration")
@@ -257,7 +257,7 @@ def fmi3_model_description(resolved, token):
                   providesDirectionalDerivatives=_fmt(V.DIRECTIONAL_DERIVATIVES, "Boolean"),
                   canBeInstantiatedOnlyOncePerProcess="false")
     _unit_definitions(root, resolved)
-    types = ET.SubElement(root, "TypeDefinitions")
+    types = ET.SubElement(root, "TypeDefinitions") if V.ENUMERATIONS else None
     for name, items in V.ENUMERATIONS.items():
         et = ET.SubElement(types, "EnumerationType", name=name)
         for item, value, desc in items:

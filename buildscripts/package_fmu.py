@@ -1,20 +1,24 @@
 #!/usr/bin/env python3
-"""Assemble ACLFiber_fmi2.fmu and ACLFiber_fmi3.fmu (called by the CMake target fmus).
+"""Assemble <ID>_fmi2.fmu and <ID>_fmi3.fmu (called by the CMake targets fmus).
 
-    package_fmu.py --generated build/generated --sources fmu_src/core fmu_src/fmi
+    package_fmu.py [--model-identifier ACLFiber] --generated build/generated
+                   --sources fmu_src/core fmu_src/fmi
                    --out dist --binary2 LIB --platform2 linux64
                    --binary3 LIB --platform3 x86_64-linux
 
+for the ligament (ACLFiber, the default) or the knee (ACLKnee, with
+--no-reference --no-cross-check: it has no reference experiment).
+
 An FMU holds:
     modelDescription.xml                    from generate.py
-    binaries/<platform>/ACLFiber.<so|dylib|dll>
+    binaries/<platform>/<ID>.<so|dylib|dll>
     sources/                                the C sources of the core and the
-                                            FMI layer, their headers and
-                                            acl_variables.h, flat, so that
+                                            FMI layer, the headers they include
+                                            (also the generated one), flat, so that
                                             `fmpy compile` rebuilds the binary
                                             (FMI 2: <SourceFiles> in the model
                                             description; FMI 3: buildDescription.xml)
-    resources/specimen.txt                  the embedded specimen
+    resources/specimen.txt                  the embedded specimen (ACLFiber)
     documentation/index.html
 and, unless --no-reference, the results of a reference experiment
 (cross_check.py):
@@ -33,7 +37,8 @@ simulated by cross_check.py (skipped when --reference-cache holds the result
 for the same bytes), then assembled again with the reference files.  An FMU
 is rewritten only when its bytes change.  The FMI cross-check tree goes to
 --cross-check (default OUT/cross-check), a folder the build owns: files there
-that are not part of the tree are removed (--no-reference removes the tree).
+that are not part of the tree are removed (--no-reference removes the tree,
+unless --no-cross-check).
 """
 
 import argparse
@@ -48,7 +53,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import cross_check  # noqa: E402
 
-MODEL_IDENTIFIER = "ACLFiber"
 FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 
 
@@ -110,7 +114,7 @@ def _add(zf, arcname, data, executable=False):
     zf.writestr(info, data)
 
 
-def entries(version, generated, source_dirs, binary, platform):
+def entries(version, generated, source_dirs, binary, platform, identifier):
     """[(archive name, bytes, executable)] of the FMU without reference, in archive order."""
     generated, binary = Path(generated), Path(binary)
     if not binary.is_file():
@@ -122,13 +126,14 @@ def entries(version, generated, source_dirs, binary, platform):
         raise PackageError("file names used twice: " + ", ".join(sorted(clash)))
 
     out = [("modelDescription.xml", (generated / f"fmi{version}" / "modelDescription.xml").read_bytes(), False),
-           (f"binaries/{platform}/{MODEL_IDENTIFIER}{binary.suffix}", binary.read_bytes(), True)]
+           (f"binaries/{platform}/{identifier}{binary.suffix}", binary.read_bytes(), True)]
     for name, path in sorted({**sources, **hdrs}.items()):
         out.append((f"sources/{name}", path.read_bytes(), False))
     if version == 3:
         out.append(("sources/buildDescription.xml",
                     (generated / "fmi3" / "buildDescription.xml").read_bytes(), False))
-    out.append(("resources/specimen.txt", (generated / "specimen.txt").read_bytes(), False))
+    if (generated / "specimen.txt").is_file():
+        out.append(("resources/specimen.txt", (generated / "specimen.txt").read_bytes(), False))
     out.append(("documentation/index.html",
                 (generated / "documentation" / "index.html").read_bytes(), False))
     return out
@@ -160,23 +165,25 @@ def write_if_changed(path, data):
 
 
 def package(version, generated, source_dirs, binary, platform, out_dir, reference_cache=None,
-            reference=True):
-    """Write OUT/ACLFiber_fmi<version>.fmu; returns (path, FMU bytes, reference
-    files or None, whether the file was rewritten)."""
-    items = entries(version, generated, source_dirs, binary, platform)
+            reference=True, identifier="ACLFiber"):
+    """Write OUT/<identifier>_fmi<version>.fmu; returns (path, FMU bytes,
+    reference files or None, whether the file was rewritten)."""
+    items = entries(version, generated, source_dirs, binary, platform, identifier)
     data = zip_bytes(items)
     files = None
     if reference:
         files = cross_check.reference(data, version, reference_cache)
         data = zip_bytes(with_reference(items, cross_check.fmu_files(data, files)))
     out_dir = Path(out_dir)
-    fmu = out_dir / f"{MODEL_IDENTIFIER}_fmi{version}.fmu"
+    fmu = out_dir / f"{identifier}_fmi{version}.fmu"
     written = write_if_changed(fmu, data)
     return fmu, data, files, written
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--model-identifier", default="ACLFiber",
+                    help="the FMUs' model identifier (default ACLFiber)")
     ap.add_argument("--generated", required=True, type=Path, help="generate.py's output folder")
     ap.add_argument("--sources", required=True, nargs="+", type=Path,
                     help="folders with the C sources and headers")
@@ -188,6 +195,8 @@ def main(argv=None):
                     help="folder caching the reference results (reused while the FMU is unchanged)")
     ap.add_argument("--no-reference", action="store_true",
                     help="package without reference results and cross-check tree")
+    ap.add_argument("--no-cross-check", action="store_true",
+                    help="with --no-reference: leave the cross-check tree alone")
     ap.add_argument("--cross-check", type=Path,
                     help="root of the FMI cross-check tree (default: OUT/cross-check)")
     args = ap.parse_args(argv)
@@ -199,14 +208,15 @@ def main(argv=None):
             platform = getattr(args, f"platform{v}")
             fmu, data, files, written = package(v, args.generated, args.sources,
                                                 getattr(args, f"binary{v}"), platform, args.out,
-                                                args.reference_cache, reference)
+                                                args.reference_cache, reference,
+                                                args.model_identifier)
             print(f"{'wrote' if written else 'unchanged:'} {fmu}")
             if reference:
                 tree.update(cross_check.tree_files(root, v, platform, data, files))
         if reference:
             cross_check.write_tree(root, tree)
             print(f"FMI cross-check tree: {root}")
-        elif root.is_dir():  # its FMUs would no longer be those of OUT
+        elif root.is_dir() and not args.no_cross_check:  # its FMUs would no longer be those of OUT
             cross_check.write_tree(root, {})
             print(f"removed the FMI cross-check tree {root}")
     except (PackageError, cross_check.CrossCheckError, OSError, ET.ParseError, zipfile.BadZipFile) as e:

@@ -114,8 +114,8 @@ class Var:
     enum: Optional[str] = None
 
 
-def _param(name, type_, start, unit, description, core=None, enum=None):
-    return Var(name, "parameter", "fixed", type_, start, unit, description,
+def _param(name, type_, start, unit, description, core=None, enum=None, shape=()):
+    return Var(name, "parameter", "fixed", type_, start, unit, description, shape=shape,
                core=core if core is not None else name, enum=enum)
 
 

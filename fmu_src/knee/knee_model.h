@@ -65,8 +65,8 @@
  * Integration
  * -----------
  * A communication step of length h is split into n = ceil(h / maxStep) equal
- * substeps (h / maxStep is rounded down when within 1e-9 of an integer, so
- * that rounding does not add a substep).  Flexion goes linearly from its value
+ * substeps (h / maxStep is rounded down when within a relative 1e-9 of an
+ * integer, so that rounding does not add a substep).  Flexion goes linearly from its value
  * at the start of the step to the input value; loads are held.  Each substep
  * is backward Euler on (q, qdot): with dv = v1 - v0 and q1 = q0 + hs v1,
  *   G(dv) = M dv / hs - Q(phi1, q1, v1) = 0,
@@ -81,21 +81,21 @@
  * without modifying the model.
  *
  * Error handling: every function returning int returns KNEE_OK (0) or a
- * nonzero KneeStatus and writes a message into err[errLen] (if err is not
- * NULL) only on failure.  Names in messages follow the FMI variables:
- * 1-based indices ("load.F[1]", "acl.K[1,2]", "com[2]", "pcl.toe").
- * No global mutable state: instances are independent. */
+ * nonzero KneeStatus, KNEE_EINVAL for a bad argument, parameter, input or
+ * state, KNEE_ESOLVER for a step whose solution failed; the message goes into
+ * err[errLen] (if err is not NULL), written only on failure.  Messages name
+ * the offending field with 1-based indices ("load.F[1]", "acl.K[1,2]",
+ * "com[2]", "pcl.toe").  No global mutable state: instances are independent. */
 #ifndef ACL_KNEE_MODEL_H
 #define ACL_KNEE_MODEL_H
 
 #include <stddef.h>
 
-#define KNEE_NQ 5          /* free coordinates */
 #define KNEE_N_COUPLED 13  /* coupledRotation table: 0, 10, ..., 120 deg */
 #define KNEE_FLEXION_MIN (-0.5) /* rad: accepted flexion inputs */
 #define KNEE_FLEXION_MAX 2.6
 #define KNEE_MAX_SUBSTEPS 10000000 /* per communication step: h / maxStep */
-#define KNEE_STATE_DOUBLES 11      /* q[5], qdot[5], flexion */
+#define KNEE_STATE_DOUBLES 12      /* q[5], qdot[5], flexion, iterations of the last step */
 
 enum { KNEE_DX, KNEE_DY, KNEE_DZ, KNEE_AX, KNEE_AY };
 
@@ -193,9 +193,11 @@ void knee_model_free(KneeModel *m);
 int knee_model_step(KneeModel *m, const KneeInputs *in, double h, char *err, size_t errLen);
 const KneeOutputs *knee_model_outputs(const KneeModel *m);
 
-/* The dynamic state: q[5], qdot[5], flexion at the last communication point.
- * set_state checks it (finite, flexion in range), recomputes the outputs
- * (iterations = 0) and leaves the model unchanged on failure. */
+/* The dynamic state: q[5], qdot[5], flexion at the last communication point,
+ * and the Newton iterations of the last step (an output, so that a restored
+ * model reads exactly as the saved one).  set_state checks it (finite,
+ * flexion in range, iterations a whole number >= 0), recomputes the outputs
+ * and leaves the model unchanged on failure. */
 void knee_model_get_state(const KneeModel *m, double s[KNEE_STATE_DOUBLES]);
 int knee_model_set_state(KneeModel *m, const double s[KNEE_STATE_DOUBLES], char *err, size_t errLen);
 

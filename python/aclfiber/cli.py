@@ -1,8 +1,10 @@
-"""Command line interface: ``aclfiber prom | build | info``.
+"""Command line interface: ``aclfiber prom | drawer | build | info``.
 
 Each command mirrors a library function:
 
     aclfiber prom   -> prom.run_prom + prom.write_results + plots.plot_all
+    aclfiber drawer -> drawer.drawer_test (intact, ACL removed) + drawer.write_results,
+                       and with --stability drawer.stable_steps
     aclfiber build  -> build.build_fmus
     aclfiber info   -> fmu.variables
 
@@ -136,6 +138,63 @@ def cmd_prom(args):
     return EXIT_OK
 
 
+def _dist_fmu(arg, name):
+    """An FMU given on the command line, or dist/<name> of the repository."""
+    from .build import repo_root
+
+    if arg:
+        path = Path(arg)
+    else:
+        repo = repo_root()
+        if repo is None:
+            raise UsageError(f"no repository found for dist/{name}: give its path")
+        path = repo / "dist" / name
+    if not path.exists():
+        raise UsageError(f"FMU not found: {path}" + ("" if arg else " (run 'make fmu' first)"))
+    return path
+
+
+def cmd_drawer(args):
+    import json
+    import math
+
+    from . import couple, drawer
+
+    knee = _dist_fmu(args.knee_fmu, "ACLKnee_fmi2.fmu")
+    acl = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
+    if not 0.0 <= args.flexion <= 120.0:
+        raise UsageError(f"--flexion must be within 0..120 deg, got {args.flexion:g}")
+    if not (math.isfinite(args.load) and abs(args.load) <= 1000.0):
+        raise UsageError(f"--load must be a force within -1000..1000 N, got {args.load:g}")
+    if not args.step > 0 or not args.time > 0:
+        raise UsageError("--step and --time must be > 0")
+    out = Path(args.out)
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+    axis = drawer.anterior_axis(math.radians(args.flexion), drawer.coupled_rotation_table(knee))
+    say(f"drawer test, ACL intact ({args.scheme} coupling, step {1e3 * args.step:g} ms) ...")
+    intact = drawer.drawer_test(knee, acl, args.flexion, args.load, args.scheme, args.step, args.time)
+    say("drawer test, ACL removed ...")
+    removed = drawer.drawer_test(knee, None, args.flexion, args.load, args.scheme, args.step,
+                                 args.time)
+    summary = drawer.summarize(intact, removed, args.flexion, args.load, axis)
+    written = drawer.write_results(out, intact, removed, summary, plot=not args.no_plots)
+    sys.stdout.write(drawer.summary_text(summary))
+    failed = [r.failure for r in (intact, removed) if not r.ok]
+    if args.stability:
+        say("largest stable step of each coupling scheme (this takes a few minutes) ...")
+        table = drawer.stable_steps(knee, acl, flexion_deg=args.flexion, load_n=args.load,
+                                    stop_time=args.time, progress=None if args.quiet else say)
+        (out / "stable_steps.json").write_text(json.dumps(table, indent=2) + "\n")
+        (out / "stable_steps.txt").write_text(drawer.stable_steps_text(table))
+        written += [out / "stable_steps.json", out / "stable_steps.txt"]
+        sys.stdout.write(drawer.stable_steps_text(table))
+    say(f"wrote {len(written)} files to {out}")
+    if failed:
+        print("aclfiber drawer: a run did not complete: " + "; ".join(failed), file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
 def cmd_build(args):
     from . import build
 
@@ -156,8 +215,11 @@ def cmd_info(args):
         raise UsageError(f"FMU not found: {path}")
     md = fmu_mod.read_description(path)
     table = fmu_mod.variables(md)
-    print(f"{path}: {md.modelName}, FMI {md.fmiVersion}, "
-          f"{fmu_mod.fiber_count(md)} fibers, {len(table)} variables")
+    try:
+        fibers = f"{fmu_mod.fiber_count(md)} fibers, "
+    except fmu_mod.FMUError:  # not a ligament FMU (the knee)
+        fibers = ""
+    print(f"{path}: {md.modelName}, FMI {md.fmiVersion}, {fibers}{len(table)} variables")
     if md.description:
         print(md.description)
     order = ["parameter", "structuralParameter", "calculatedParameter", "input", "output",
@@ -214,6 +276,38 @@ def make_parser():
     pr.add_argument("--jobs", type=int, default=2, help="parallel build jobs (default 2)")
     pr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     pr.set_defaults(func=cmd_prom)
+
+    dr = sub.add_parser(
+        "drawer", help="anterior drawer (Lachman) test of the ACL coupled to the knee FMU",
+        description="Couple the ACL FMU to the knee FMU (ACLKnee), hold the flexion, ramp an "
+                    "anterior tibial load and hold it; the same with the ACL removed.  Writes "
+                    "drawer.csv, summary.json, summary.txt and drawer.png; --stability also "
+                    "measures the largest stable communication step of each coupling scheme.")
+    dr.add_argument("--flexion", type=float, default=30.0, metavar="DEG",
+                    help="knee flexion in degrees (default 30)")
+    dr.add_argument("--load", type=float, default=134.0, metavar="N",
+                    help="anterior tibial load in N (default 134)")
+    dr.add_argument("--scheme", choices=("jacobi", "gauss-seidel", "stiffness"),
+                    default="stiffness",
+                    help="coupling: jacobi, gauss-seidel, or stiffness (Gauss-Seidel with the "
+                         "ACL stiffness from its directional derivatives; default)")
+    dr.add_argument("--step", type=float, default=1e-3, metavar="S",
+                    help="communication step in s (default 0.001)")
+    dr.add_argument("--time", type=float, default=3.0, metavar="S",
+                    help="duration in s (default 3: the load ramps over the first 0.25 s, "
+                         "then the tibia comes to rest)")
+    dr.add_argument("--fmu", metavar="PATH",
+                    help="ACL FMU, FMI 2 (default: dist/ACLFiber_fmi2.fmu of the repository)")
+    dr.add_argument("--knee-fmu", metavar="PATH",
+                    help="knee FMU, FMI 2 (default: dist/ACLKnee_fmi2.fmu of the repository)")
+    dr.add_argument("--out", metavar="DIR", default="results/drawer",
+                    help="output folder (default results/drawer)")
+    dr.add_argument("--stability", action="store_true",
+                    help="also sweep the communication step for each coupling scheme and "
+                         "report the largest stable one (stable_steps.json, .txt)")
+    dr.add_argument("--no-plots", action="store_true", help="skip drawer.png")
+    dr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    dr.set_defaults(func=cmd_drawer)
 
     bd = sub.add_parser("build", help="build the FMI 2 and FMI 3 FMUs for a specimen",
                         description="Configure and build buildscripts/ with CMake in "

@@ -220,8 +220,9 @@ def _convert(var, value):
 
 
 class FMU:
-    """One instantiated ACLFiber FMU (use :func:`open_fmu`, or this class
-    directly to time initialization separately).
+    """One instantiated co-simulation FMU with real inputs, an ACLFiber or an
+    ACLKnee one (use :func:`open_fmu`, or this class directly to time
+    initialization separately).
 
     path: .fmu file or extracted folder.  logging_on: False keeps only the
     FMU's warning and error categories on (their messages go into
@@ -260,7 +261,6 @@ class FMU:
                            if v.causality in ("parameter", "structuralParameter")]
         self.input_names = [n for v in self.inputs for n in scalar_names(md, v)]
         self.output_names = [n for v in self.outputs for n in scalar_names(md, v)]
-        self.n_fibers = fiber_count(md)
         # Outputs grouped by getter: (getter type, [vr...], n values, [column index...])
         groups = collections.OrderedDict()
         col = 0

@@ -1,4 +1,4 @@
-# C unit tests of the core.  Included from buildscripts/CMakeLists.txt, e.g.
+# C unit tests of the cores.  Included from buildscripts/CMakeLists.txt, e.g.
 #   enable_testing()
 #   add_subdirectory(${CMAKE_CURRENT_SOURCE_DIR}/../tests/c ${CMAKE_CURRENT_BINARY_DIR}/tests_c)
 # after the static library target `aclcore` (all of fmu_src/core/*.c) exists.
@@ -24,6 +24,19 @@ set(test_prom_ARGS ${ACLFIBER_REPO_DIR})
 set(test_state_ARGS ${ACLFIBER_REPO_DIR})
 
 set(ACLFIBER_CORE_DIR ${CMAKE_CURRENT_LIST_DIR}/../../fmu_src/core)
+
+# The knee core (library `kneecore`): its model, and the FMU's variable table
+# against it (the generated knee_variables.h in KNEE_GEN_DIR).
+add_executable(test_knee ${CMAKE_CURRENT_LIST_DIR}/test_knee.c)
+target_link_libraries(test_knee PRIVATE kneecore)
+add_executable(test_knee_table ${CMAKE_CURRENT_LIST_DIR}/test_knee_table.c)
+target_include_directories(test_knee_table PRIVATE ${KNEE_GEN_DIR} ${CMAKE_CURRENT_LIST_DIR}/../../fmu_src/fmi)
+target_link_libraries(test_knee_table PRIVATE kneecore)
+add_dependencies(test_knee_table knee_generated)
+foreach(test_name test_knee test_knee_table)
+    add_test(NAME c_${test_name} COMMAND ${test_name} ${CMAKE_CURRENT_BINARY_DIR}
+             WORKING_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR})
+endforeach()
 
 foreach(test_name IN LISTS ACLFIBER_C_TESTS)
     add_executable(${test_name} ${CMAKE_CURRENT_LIST_DIR}/${test_name}.c)

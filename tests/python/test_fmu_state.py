@@ -36,13 +36,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from fmpy import calloc, extract, free, read_model_description
-from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2FMUstate)
-from fmpy.fmi3 import FMU3Slave, fmi3Byte, fmi3FMUState
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import fmi2FMUstate
+from fmpy.fmi3 import fmi3Byte, fmi3FMUState
 
 from fmus import FMUS as FMU, REPO, SPECIMEN, require
+from slave import Slave as BaseSlave, bits, status_of
 H = 0.01
 ERROR = 3
 QUASISTATIC, IMPLICIT = 1, 2
@@ -66,32 +65,16 @@ def prom_poses():
     return load_trajectory(SPECIMEN).pose_vectors()
 
 
-def bits(a):
-    """The bytes of a float64 array: equal bytes = equal bit for bit."""
-    return np.ascontiguousarray(a, dtype=np.float64).tobytes()
-
-
-def status_of(call, *args, **kwargs):
-    """FMI status of a call through fmpy (which raises above Warning)."""
-    try:
-        call(*args, **kwargs)
-    except FMICallException as e:
-        return e.status
-    return 0
-
-
 # ---------------------------------------------------------------------------
 # One instance of either FMI version
 
 
-class Slave:
-    """An instance with its log; outputs as one float64 vector in value
-    reference order (the integer output converted exactly)."""
+class Slave(BaseSlave):
+    """An ACL FMU instance; outputs as one float64 vector in value reference
+    order (the integer output converted exactly)."""
 
     def __init__(self, version, md, folder, name="a"):
-        self.version, self.md, self.t = version, md, 0.0
-        self.v = {v.name: v.valueReference for v in md.modelVariables}
-        self.messages = []
+        super().__init__(version, md, folder, name)
         outs = sorted((v for v in md.modelVariables if v.causality == "output"),
                       key=lambda v: v.valueReference)
         if version == 2:
@@ -99,32 +82,10 @@ class Slave:
                 [self.v[f"tibia.R[{i},{j}]"] for i in (1, 2, 3) for j in (1, 2, 3)]
             self.real_out = [v.valueReference for v in outs if v.type == "Real"]
             self.int_out = [v.valueReference for v in outs if v.type == "Integer"]
-
-            def logger(env, instance, status, category, message):
-                self.messages.append((status, message.decode()))
-
-            self.callbacks = fmi2CallbackFunctions()
-            self.callbacks.logger = fmi2CallbackLoggerTYPE(logger)
-            self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-            self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-            self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder),
-                                 modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-            self.fmu.instantiate(callbacks=self.callbacks, loggingOn=True)
         else:
             self.real_out = [(v.valueReference, int(np.prod([int(d.start) for d in v.dimensions])))
                              for v in outs if v.type == "Float64"]
             self.int_out = [v.valueReference for v in outs if v.type == "Int32"]
-
-            def logger(env, status, category, message):
-                self.messages.append((status, message.decode()))
-
-            self.logger = logger
-            self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=str(folder),
-                                 modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-            self.fmu.instantiate(loggingOn=True, logMessage=logger)
-
-    def log(self):
-        return "\n".join(m for _, m in self.messages)
 
     # values
 
@@ -164,14 +125,6 @@ class Slave:
 
     # life cycle
 
-    def enter_init(self):
-        if self.version == 2:
-            self.fmu.setupExperiment(startTime=0.0)
-            self.fmu.enterInitializationMode()
-        else:
-            self.fmu.enterInitializationMode(startTime=0.0)
-        self.t = 0.0
-
     def init(self, solver=QUASISTATIC, pose=None, reals=None, ints=None):
         """Initialization with the solver, parameters and initial pose."""
         self.enter_init()
@@ -185,10 +138,6 @@ class Slave:
         self.fmu.exitInitializationMode()
         return self
 
-    def do_step(self, h=H):
-        self.fmu.doStep(self.t, h)
-        self.t += h
-
     def step(self, p, h=H):
         self.set_pose(p)
         self.do_step(h)
@@ -196,47 +145,6 @@ class Slave:
 
     def run(self, poses, h=H):
         return np.array([self.step(p, h) for p in poses])
-
-    def time(self):
-        return self.get_real("time")
-
-    # FMU states
-
-    def get_state(self):
-        return self.fmu.getFMUstate() if self.version == 2 else self.fmu.getFMUState()
-
-    def get_state_into(self, state):
-        """fmi*GetFMUstate with an existing state (to be overwritten)."""
-        f = self.fmu.fmi2GetFMUstate if self.version == 2 else self.fmu.fmi3GetFMUState
-        f(self.fmu.component, byref(state))
-        return state
-
-    def set_state(self, state):
-        (self.fmu.setFMUstate if self.version == 2 else self.fmu.setFMUState)(state)
-        try:
-            self.t = self.time()
-        except FMICallException:  # not readable in 'instantiated'
-            self.t = 0.0
-
-    def free_state(self, state):
-        (self.fmu.freeFMUstate if self.version == 2 else self.fmu.freeFMUState)(state)
-
-    def serialize(self, state):
-        return bytes(self.fmu.serializeFMUstate(state) if self.version == 2
-                     else self.fmu.serializeFMUState(state))
-
-    def deserialize(self, data, state=None):
-        if self.version == 2:
-            return self.fmu.deSerializeFMUstate(data, state)
-        if state is None:
-            state = fmi3FMUState()
-        self.fmu.deserializeFMUState(data, state)
-        return state
-
-    def close(self):
-        status_of(self.fmu.terminate)
-        self.fmu.freeInstance()
-
 
 # ---------------------------------------------------------------------------
 # Fixtures

@@ -1,7 +1,8 @@
 """Source FMUs: both FMUs in dist/ stripped of binaries/ and compiled the way
 `fmpy compile` does (fmpy.build.build_platform_binary with fmpy's own
 CMakeLists, then the folder zipped back into an .fmu) give the same PROM as
-the FMUs built by `make fmu`, output for output, bit for bit.
+the FMUs built by `make fmu`, output for output, bit for bit; the knee FMUs
+the same drawer test.
 
 What the two builds share and what they do not (gcc and CMake on Debian 12):
 
@@ -136,3 +137,30 @@ def test_compiled_source_fmu_gives_the_same_prom(fmus):
             scale = max(float(np.abs(x).max()), 1e-300)
             np.testing.assert_allclose(y, x, rtol=RTOL, atol=RTOL * scale,
                                        err_msg=f"FMI {version}: {name}")
+
+
+# ---------------------------------------------------------------------------
+# The knee FMU (ACLKnee): its source-only copy compiled the same way gives the
+# same drawer test (ACL removed, the knee alone) bit for bit.
+
+
+@pytest.mark.parametrize("version", [2, 3], ids=["fmi2", "fmi3"])
+def test_compiled_knee_source_fmu_gives_the_same_drawer(version, tmp_path):
+    from fmus import DIST
+
+    from aclfiber import drawer
+
+    knee = DIST / f"ACLKnee_fmi{version}.fmu"
+    require(knee)
+    if shutil.which("cmake") is None:
+        missing("cmake not found (fmpy's build needs it)")
+    source = strip_binaries(knee, tmp_path / "ACLKnee_source.fmu")
+    compiled = fmpy_compile(source, tmp_path / "ACLKnee_compiled.fmu", tmp_path / "compile")
+    assert binaries(source) == [] and binaries(compiled) == binaries(knee)
+    a = drawer.drawer_test(knee, None, step=2e-3, stop_time=0.5)
+    b = drawer.drawer_test(compiled, None, step=2e-3, stop_time=0.5)
+    assert a.ok and b.ok and a.drawer[-1] > 0.01
+    if EXACT:
+        np.testing.assert_array_equal(b.coordinates, a.coordinates)
+    else:
+        np.testing.assert_allclose(b.coordinates, a.coordinates, rtol=RTOL, atol=RTOL * 0.02)

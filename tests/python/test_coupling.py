@@ -1,0 +1,257 @@
+"""The ACL FMU coupled to the knee FMU (issue 3): the drawer test through
+aclfiber.couple, its stability per coupling scheme, the SSP file in two
+independent masters, and the ``aclfiber drawer`` command.
+
+Checked against:
+* the ACL-removed drawer: the analytic inverse of the anteriorSecondary
+  restraint law (the only restraint the anterior load engages), with the
+  law's constants read from the knee FMU's model description;
+* the intact drawer: the equilibrium of the tibia at the end, evaluated here
+  with our own kinematics (the generalized force J^T (F, M) of the ACL load
+  and the external load, and the restraint laws written out again) from the
+  pose the knee reports and the load the ACL FMU reports at that pose;
+* the schemes against each other at a small step (they must converge to the
+  same state), and each scheme's stability at steps on either side of its
+  measured limit (README, "Coupling with a knee model");
+* Ecos (ecospy) and libcosim (libcosimpy) running dist/ACLDrawer.ssp
+  against aclfiber.couple's Jacobi run of the same system;
+* fmpy 0.3.32's SSP master, which cannot run it: pinned below.
+"""
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import zipfile
+
+import numpy as np
+import pytest
+
+from fmus import DIST, FMU2, REPO, missing, require
+
+from aclfiber import couple, drawer, fmu as fmu_mod
+from aclfiber.trajectory import rot_x, rot_y
+
+KNEE2 = DIST / "ACLKnee_fmi2.fmu"
+SSP = DIST / "ACLDrawer.ssp"
+FLEXION = 30.0
+LOAD = 134.0
+
+
+@pytest.fixture(scope="module")
+def knee():
+    require(KNEE2, FMU2, SSP)
+    return KNEE2
+
+
+@pytest.fixture(scope="module")
+def starts(knee):
+    """Start values of the knee FMU's scalar parameters, by name."""
+    md = fmu_mod.read_description(knee)
+    return {v.name: float(v.start) for v in md.modelVariables
+            if v.causality == "parameter" and v.start is not None}
+
+
+@pytest.fixture(scope="module")
+def axis(knee):
+    return drawer.anterior_axis(math.radians(FLEXION), drawer.coupled_rotation_table(knee))
+
+
+@pytest.fixture(scope="module")
+def runs(knee):
+    """The ramped drawer test at 1 ms for each scheme, and without the ACL."""
+    out = {s: drawer.drawer_test(knee, FMU2, FLEXION, LOAD, s, 1e-3) for s in couple.SCHEMES}
+    out["removed"] = drawer.drawer_test(knee, None, FLEXION, LOAD, "gauss-seidel", 1e-3)
+    return out
+
+
+def restraint_force(slack, toe, k, u):
+    """The toe/linear law of knee_model.h, f(u - slack), written out again."""
+    u = u - slack
+    if u <= 0.0:
+        return 0.0
+    return k * u * u / (2 * toe) if u < toe else k * (u - toe / 2)
+
+
+def test_every_run_completes(runs):
+    for name, run in runs.items():
+        assert run.ok, (name, run.failure)
+        assert run.time[-1] == pytest.approx(drawer.STOP_S)
+
+
+def test_acl_removed_matches_the_restraint_law(runs, starts):
+    s, t, k = (starts[f"anteriorSecondary.{p}"] for p in ("slack", "toe", "stiffness"))
+    assert LOAD > k * t / 2, "the load must reach the linear region of the law"
+    expected = s + t / 2 + LOAD / k          # f(u) = k (u - t/2) = LOAD
+    q = runs["removed"].coordinates[-1]
+    assert q[0] == pytest.approx(expected, abs=1e-8)
+    assert abs(restraint_force(s, t, k, q[0]) - LOAD) < 1e-4
+    assert np.all(np.abs(q[1:]) < 1e-9)       # nothing else is loaded
+
+
+def test_intact_drawer_is_in_equilibrium(runs, starts, axis, knee):
+    """J^T (F_acl + F_load, M_acl) + Q_restraints(q) = 0 at the end, with the
+    ACL load from the ACL FMU at the knee's final pose."""
+    run = runs["gauss-seidel"]
+    q = run.coordinates[-1]
+    R_F = drawer.reference_rotation(math.radians(FLEXION), drawer.coupled_rotation_table(knee))
+    R = R_F @ rot_y(q[4]) @ rot_x(q[3])
+    pose = np.concatenate([R_F @ q[:3], R.ravel()])
+    with fmu_mod.open_fmu(FMU2, inputs=pose) as acl:
+        out = acl.read_outputs()
+    F = np.array([float(out[f"tibia.F[{i}]"]) for i in (1, 2, 3)]) + LOAD * axis
+    M = np.array([float(out[f"tibia.M[{i}]"]) for i in (1, 2, 3)])
+    a_x, a_y = R_F @ rot_y(q[4])[:, 0], R_F[:, 1]
+    Q = np.concatenate([R_F.T @ F, [M @ a_x, M @ a_y]])
+    laws = [("pcl", 0, -1), ("anteriorSecondary", 0, +1), ("contact", 1, +1),
+            ("distraction", 1, -1), ("medial", 2, -1), ("lateral", 2, +1), ("lcl", 3, +1),
+            ("mcl", 3, -1), ("internalCapsule", 4, +1), ("externalCapsule", 4, -1)]
+    for name, i, sign in laws:
+        p = [starts[f"{name}.{x}"] for x in ("slack", "toe", "stiffness")]
+        Q[i] -= sign * restraint_force(*p, sign * q[i])
+    scale = np.array([LOAD] * 3 + [LOAD * 0.05] * 2)   # N, and N.m on a 5 cm arm
+    # measured ~1e-6 N: the ACL's force tolerance (1e-6 N per knot) and the
+    # last speeds (< 1e-6) times the damping
+    assert np.all(np.abs(Q) < 1e-6 * scale), Q
+    # The ACL carries most of the drawer load (Butler et al. 1980: ~86 %).
+    acl_force = np.array([float(out[f"tibia.F[{i}]"]) for i in (1, 2, 3)])
+    assert -acl_force @ axis > 0.5 * LOAD
+
+
+def test_runs_end_at_rest(runs):
+    for name, run in runs.items():
+        assert np.max(np.abs(run.velocities[-1])) < 1e-6, name
+
+
+def test_schemes_converge_to_one_state(runs):
+    ref = runs["gauss-seidel"]
+    for scheme in ("jacobi", "stiffness"):
+        run = runs[scheme]
+        assert np.max(np.abs(run.coordinates[-1] - ref.coordinates[-1])) < 1e-7, scheme
+        # and along the way: the transients differ by a small fraction of the drawer
+        assert np.max(np.abs(run.drawer - ref.drawer)) < 0.02 * ref.drawer[-1], scheme
+
+
+def _settled(run, reference):
+    tail = run.drawer[int(0.8 * (len(run.drawer) - 1)):]
+    return (run.ok and abs(run.drawer[-1] - reference) <= drawer.SETTLE_TOL_M
+            and np.ptp(tail) <= drawer.SETTLE_TOL_M)
+
+
+@pytest.mark.parametrize("scheme, step, stable", [
+    ("jacobi", 1e-3, True), ("jacobi", 4e-3, False),
+    ("gauss-seidel", 4e-3, True), ("gauss-seidel", 2.5e-2, False),
+    ("stiffness", 2.5e-2, True), ("stiffness", 6.25e-2, True),
+])
+def test_stability_on_either_side_of_the_limit(knee, runs, axis, scheme, step, stable):
+    """The stiffness-corrected coupling is stable at steps where the plain
+    ones diverge (the measured limits are in the README)."""
+    reference = runs["gauss-seidel"].drawer[-1]
+    run = couple.run_coupled(knee, FMU2, scheme, step, drawer.STOP_S,
+                             drawer.drive(FLEXION, LOAD, axis))
+    assert _settled(run, reference) == stable, (run.failure, run.drawer[-1], reference)
+
+
+# ---------------------------------------------------------------------------
+# The SSP file
+
+
+@pytest.fixture(scope="module")
+def jacobi_step_load(knee, axis):
+    """aclfiber.couple's Jacobi run of the SSP's system: the load at t = 0."""
+    return couple.run_coupled(knee, FMU2, "jacobi", 1e-3, 1.0,
+                              drawer.drive(FLEXION, LOAD, axis, ramp=0.0))
+
+
+def test_ssp_connects_the_two_fmus(knee):
+    with zipfile.ZipFile(SSP) as z:
+        names = set(z.namelist())
+        ssd = z.read("SystemStructure.ssd").decode()
+    assert {"SystemStructure.ssd", "resources/ACLFiber_fmi2.fmu",
+            "resources/ACLKnee_fmi2.fmu"} <= names
+    for a, b in (("knee", "acl"), ("acl", "knee")):
+        assert f'startElement="{a}"' in ssd and f'endElement="{b}"' in ssd
+    assert ssd.count("<ssd:Connection ") == 12 + 6
+
+
+def test_ssp_in_ecospy(jacobi_step_load):
+    ecospy = _import("ecospy")
+    with ecospy.EcosSimulation(ssp_path=str(SSP), step_size=1e-3) as sim:
+        assert sim.init(parameter_set="drawer"), ecospy.lib.EcosLib.get_last_error()
+        for _ in range(1000):
+            sim.step()
+        q = [sim.get_real(f"knee::coordinates[{i}]") for i in range(1, 6)]
+        F = [sim.get_real(f"acl::tibia.F[{i}]") for i in (1, 2, 3)]
+        sim.terminate()
+    # Ecos steps both FMUs from the values of t_n, as aclfiber.couple's
+    # Jacobi does, with the same doubles: bit for bit.
+    ref = jacobi_step_load
+    np.testing.assert_array_equal(q, ref.coordinates[-1])
+    np.testing.assert_array_equal(F, ref.acl_force[-1])
+
+
+def test_ssp_in_libcosimpy(jacobi_step_load, tmp_path):
+    _import("libcosimpy")
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+
+    log_output_level(CosimLogLevel.WARNING)
+    with zipfile.ZipFile(SSP) as z:
+        z.extractall(tmp_path)                # libcosim reads an SSP folder
+    execution = CosimExecution.from_ssp_file(ssp_path=str(tmp_path), step_size=int(1e6))
+    observer = CosimObserver.create_last_value()
+    assert execution.add_observer(observer=observer)
+    index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    refs = {v.name.decode(): v.reference for v in execution.slave_variables(index["knee"])}
+    assert execution.simulate_until(target_time=int(1e9))
+    q = observer.last_real_values(index["knee"], [refs[f"coordinates[{i}]"] for i in range(1, 6)])
+    # libcosim counts time in integer nanoseconds and transfers the values
+    # of t = 0 in its own order: equal to round-off, not bit for bit.
+    np.testing.assert_allclose(q, jacobi_step_load.coordinates[-1], rtol=1e-9, atol=1e-12)
+
+
+def test_fmpy_ssp_cannot_run_it():
+    """fmpy 0.3.32's simulate_ssp sets every connector to 0.0 before the
+    first step instead of the FMUs' start values, so the ACL FMU gets a zero
+    rotation matrix and refuses the step.  When a newer fmpy passes this
+    test fails: run the SSP in fmpy too."""
+    from fmpy.ssp.simulation import simulate_ssp
+
+    with pytest.raises(Exception):
+        simulate_ssp(str(SSP), stop_time=0.01, step_size=1e-3)
+
+
+def _import(name):
+    try:
+        return __import__(name)
+    except (ImportError, OSError) as e:
+        missing(f"{name} cannot be imported: {e}")
+
+
+# ---------------------------------------------------------------------------
+# aclfiber drawer
+
+
+def test_drawer_command(knee, tmp_path):
+    out = tmp_path / "drawer"
+    p = subprocess.run([sys.executable, "-m", "aclfiber.cli", "drawer", "--time", "0.5",
+                        "--step", "0.002", "--out", str(out), "--knee-fmu", str(knee),
+                        "--fmu", str(FMU2), "-q"],
+                       capture_output=True, text=True, cwd=REPO)
+    assert p.returncode == 0, p.stderr
+    assert "removing the ACL adds" in p.stdout
+    for name in ("drawer.csv", "summary.json", "summary.txt", "drawer.png"):
+        assert (out / name).stat().st_size > 0, name
+    import json
+
+    s = json.loads((out / "summary.json").read_text())
+    table = np.loadtxt(out / "drawer.csv", delimiter=",", skiprows=1)
+    assert s["intact"]["anterior_translation_mm"] == pytest.approx(1e3 * table[-1, 1])
+    assert s["acl_removed"]["anterior_translation_mm"] > s["intact"]["anterior_translation_mm"]
+    info = subprocess.run([sys.executable, "-m", "aclfiber.cli", "info", str(knee)],
+                          capture_output=True, text=True, cwd=REPO)
+    assert info.returncode == 0 and "ACLKnee" in info.stdout and "acl.K" in info.stdout, info.stderr
+    bad = subprocess.run([sys.executable, "-m", "aclfiber.cli", "drawer", "--flexion", "200",
+                          "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 2 and "--flexion" in bad.stderr
