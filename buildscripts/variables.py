@@ -61,7 +61,11 @@ UNITS = {
 ENUMERATIONS = {
     "AclSolver": [
         ("quasistatic", 1, "Equilibrium of the knots at every pose (no inertia)"),
-        ("implicit", 2, "Backward-Euler dynamics with mass and damping, internal steps <= maxStep"),
+        ("implicit", 2, "Dynamics, adaptive L-stable SDIRK of order 2 with local error control "
+                        "(relTol, absTol), internal steps <= maxStep"),
+        ("explicit", 3, "Dynamics, explicit (symplectic Euler) with the step controlled by the "
+                        "energy balance (relTol, absTol), internal steps <= maxStep"),
+        ("backwardEuler", 4, "Dynamics, backward Euler at a fixed internal step <= maxStep"),
     ],
     "AclAxialLaw": [
         ("linear", 1, "Linear in the elongation"),
@@ -151,13 +155,20 @@ VARIABLES = [
     _param("mass", "Real", 0.035, "kg", "Mass of the whole ligament"),
     _param("solver", "Enumeration", 1, None, "Solver", enum="AclSolver"),
     _param("tolerance", "Real", 1e-6, "N", "Largest knot force residual accepted"),
-    _param("maxStep", "Real", 1e-3, "s", "Largest internal step of the implicit solver"),
+    _param("maxStep", "Real", 1e-3, "s",
+           "Largest internal step of the dynamic solvers (backwardEuler: its step)"),
     _param("geometryOutputs", "Boolean", True, None,
            "Compute ligament.area and ligament.volume (false: they are 0)"),
     _param("axialLaw", "Enumeration", 1, None, "Axial force law of the fibers",
            enum="AclAxialLaw"),
     _param("transitionStrain", "Real", 0.06, "1", "Strain ending the toe region (blankevoort)"),
     _param("maxIterations", "Integer", 100, None, "Newton iterations per (sub)step"),
+    _param("relTol", "Real", 1e-4, "1",
+           "implicit: local error tolerance relative to the fiber length; explicit: energy-balance "
+           "tolerance relative to the mechanical energy"),
+    _param("absTol", "Real", 1e-7, "m",
+           "implicit: absolute knot position tolerance; explicit: the energy of this displacement "
+           "as a floor of the energy-balance tolerance"),
 
     # Outputs.
     _out("fiber.force", "N", "Tension of fiber {fiber} (positive = tension)",
@@ -184,6 +195,14 @@ VARIABLES = [
     _out("solver.iterations", None, "Newton iterations of the last step", "iterations",
          type_="Integer"),
     _out("solver.residual", "N", "Largest knot force residual after the last step", "residual"),
+    _out("solver.steps", None, "Internal steps accepted in the last step", "steps",
+         type_="Integer"),
+    _out("solver.rejectedSteps", None, "Internal steps rejected in the last step (error test, "
+         "Newton or energy-balance failures; quasistatic: pose bisections)", "rejectedSteps",
+         type_="Integer"),
+    _out("solver.errorEstimate", "1", "Largest normalized local error (implicit) or energy-balance "
+         "defect (explicit) of the last step's accepted internal steps, <= 1; 0 otherwise",
+         "errorEstimate"),
 ]
 
 # The FMU is built for one specimen (generate.py --specimen).

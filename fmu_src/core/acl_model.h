@@ -12,13 +12,25 @@
 #include <stddef.h>
 #include "acl_specimen.h"
 
-typedef enum { ACL_SOLVER_QUASISTATIC = 1, ACL_SOLVER_IMPLICIT = 2 } AclSolverKind;
+/* The solvers (the numbers are the FMU's enumeration):
+ *   quasistatic:   the equilibrium at each pose (no time, no mass);
+ *   implicit:      adaptive 2-stage SDIRK of Alexander (L-stable, order 2)
+ *                  with an embedded first-order error estimate;
+ *   explicit:      semi-implicit (symplectic) Euler with a step control by
+ *                  the energy balance of each step (the paper's approach);
+ *   backwardEuler: backward Euler at a fixed internal step <= maxStep. */
+typedef enum {
+    ACL_SOLVER_QUASISTATIC = 1,
+    ACL_SOLVER_IMPLICIT = 2,
+    ACL_SOLVER_EXPLICIT = 3,
+    ACL_SOLVER_BACKWARD_EULER = 4
+} AclSolverKind;
 typedef enum { ACL_AXIAL_LINEAR = 1, ACL_AXIAL_BLANKEVOORT = 2 } AclAxialLaw;
 
 /* Model parameters; units and defaults are documented in README.md
  * ("The model") and in buildscripts/variables.py. */
 typedef struct {
-    int particlesPerFiber;       /* M, knots per fiber, 2..1000 */
+    int particlesPerFiber;       /* M, knots per fiber, 2..2560 */
     double stiffness;            /* N/m, whole ligament, all fibers straight and taut */
     double damping;              /* N s/m, whole ligament, axial */
     double bendingStiffness;     /* N m^2, flexural rigidity EI of one fiber */
@@ -26,12 +38,18 @@ typedef struct {
     double interFiberViscosity;  /* N s/m per pair of neighbouring fibers */
     double mass;                 /* kg, whole ligament */
     int solver;                  /* AclSolverKind */
-    double tolerance;            /* N, largest knot force residual accepted */
-    double maxStep;              /* s, largest internal step of the implicit solver */
+    double tolerance;            /* N, largest knot force residual accepted (implicit: at least the
+                                  * rounding of its inertia term, 16 ulps of the knots' position) */
+    double maxStep;              /* s, largest internal step of the dynamic solvers (backwardEuler's step) */
     int geometryOutputs;         /* 0: skip areas and volume */
     int axialLaw;                /* AclAxialLaw */
     double transitionStrain;     /* Blankevoort toe-region strain */
     int maxIterations;           /* Newton iterations per (sub)step */
+    double relTol;               /* 1, relative tolerance, (0, 1): implicit: of the local knot position
+                                  * error (times the fiber's rest length); explicit: of each step's
+                                  * energy balance (times the energy) */
+    double absTol;               /* m, absolute tolerance, (0, 1e-2]: implicit: of the local knot
+                                  * position error; explicit: an energy floor absTol^2 stiffness */
 } AclParams;
 
 void acl_params_default(AclParams *p);
@@ -66,6 +84,12 @@ typedef struct {
     double energy;        /* J, elastic energy */
     int iterations;       /* Newton iterations of the last step */
     double residual;      /* N, largest knot force residual after the last step */
+    int steps;            /* internal steps (quasistatic: pose increments) accepted in the last step */
+    int rejectedSteps;    /* internal steps rejected in the last step (error test, Newton or energy
+                           * balance failures, quasistatic bisections) */
+    double errorEstimate; /* 1, the largest error estimate of the accepted internal steps relative to
+                           * its tolerance (<= 1): implicit the local error, explicit the energy
+                           * balance defect; 0 for quasistatic and backwardEuler */
 } AclOutputs;
 
 typedef struct AclModel AclModel;
@@ -75,7 +99,8 @@ typedef struct AclModel AclModel;
 AclModel *acl_model_create(const AclSpecimen *s, const AclParams *p, const double pose[12],
                            const AclLogger *log, char *err, size_t errLen);
 
-/* Advances by h seconds to the target pose (reached at the end of the step).
+/* Advances by h seconds to the target pose (reached at the end of the step;
+ * the dynamic solvers interpolate the pose over the step and need h > 0).
  * Returns 0 on success; on failure the state is left as before the call. */
 int acl_model_step(AclModel *m, const double pose[12], double h, char *err, size_t errLen);
 
@@ -107,15 +132,15 @@ enum {
     ACL_JAC_FIBER_FORCE = 7     /* N rows: fiber forces */
 };
 #define ACL_JAC_ROWS(nFibers) (7 + (nFibers))
-/* Returns nonzero with a message for the implicit solver (its outputs
+/* Returns nonzero with a message for the dynamic solvers (their outputs
  * depend on the step, not only on the pose) or when out of memory. */
 int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen);
 
 /* State save and restore (for FMU states).  The model state is a versioned,
  * pointer-free, little-endian byte string (format in model.c): the
  * parameters, a fingerprint of the model's constants, the pose, the knot
- * positions and velocities, the secant predictor's history and the last
- * step's statistics.  A model restored from it steps and outputs bit for bit
+ * positions and velocities, the secant predictor's history, the adaptive
+ * solvers' internal step and the last step's statistics.  A model restored from it steps and outputs bit for bit
  * as the saved one. */
 size_t acl_model_state_size(const AclModel *m);
 /* Writes acl_model_state_size(m) bytes; nonzero (and a message) if size is smaller. */

@@ -1,14 +1,21 @@
 /* The fiber ACL model: construction, the objective (energy, or the backward
- * Euler incremental potential), the Newton minimizer and the two solvers.
+ * Euler incremental potential), the Newton minimizer and the solvers.
  *
- * Both solvers minimize a potential over the free knots:
- *   quasistatic: E(x), the elastic energy.  Its minimizer is the equilibrium
- *                (the paper's "succession of equilibrium positions", exactly).
- *   implicit:    backward Euler written as a minimization,
- *                Phi(x) = sum m/(2h^2) |x - x0 - h v0|^2 + E(x) + D(x)/h,
- *                where D is the viscous dissipation potential with the
- *                damping directions of the start of the step (linearly
- *                implicit in those directions, which keeps Phi a potential).
+ * The quasistatic and implicit solvers minimize a potential over the free
+ * knots:
+ *   quasistatic:   E(x), the elastic energy.  Its minimizer is the equilibrium
+ *                  (the paper's "succession of equilibrium positions", exactly).
+ *   backwardEuler: backward Euler written as a minimization,
+ *                  Phi(x) = sum m/(2h^2) |x - x0 - h v0|^2 + E(x) + D(x)/h,
+ *                  where D is the viscous dissipation potential with damping
+ *                  directions frozen at a point xDir (linearly implicit in
+ *                  those directions, which keeps Phi a potential); xDir = x0,
+ *                  the start of the step.
+ *   implicit:      the 2-stage SDIRK of Alexander; each stage is the problem
+ *                  above with (x0, v0, h) = (stage start, its velocity,
+ *                  gamma H), and xDir its Newton guess, which is second-order
+ *                  accurate, so that freezing the directions keeps order 2.
+ * The explicit solver evaluates the connector forces instead (forces()).
  * The Hessian of one fiber is block pentadiagonal in its knots and factorized
  * by a banded Cholesky in O(M); inter-fiber viscosity couples fibers, and its
  * off-diagonal blocks are left out of the Newton matrix (the gradient is
@@ -37,6 +44,17 @@
 #define MAX_BUCKLE_KICKS 2   /* perturbations off a saddle (straight compressed fiber) */
 #define ACL_PI 3.14159265358979323846
 #define ACL_STRAIGHT_ANGLE 1e-6 /* rad: rest angles below are rounding of a straight fiber */
+#define SDIRK_GAMMA 0.29289321881345247560 /* 1 - sqrt(2)/2 */
+#define MAX_REJECTS 60       /* adaptive solvers: rejections in a row before giving up */
+#define MIN_STEP_RATIO 1e-12 /* adaptive solvers: smallest internal step / communication step */
+#define GROW_AFTER 4         /* explicit: accepted steps in a row before dt grows */
+#define GROW_FACTOR 1.25
+
+/* Statistics of a step, as AclOutputs gives them. */
+typedef struct {
+    int iterations, steps, rejected;
+    double residual, error;
+} StepStats;
 
 struct AclModel {
     AclParams p;
@@ -49,18 +67,25 @@ struct AclModel {
     double pose[12];      /* pose of the current state */
 
     double *x, *v;        /* 3NM positions and velocities (femur frame) */
-    double *x0, *v0;      /* start of the current internal step */
+    double *x0, *v0;      /* start of the current internal step (implicit: of the stage) */
+    double *xDir;         /* where the objective's damping directions are taken */
+    double *xn, *vn;      /* implicit and explicit: start of the internal step */
+    double *vStage;       /* implicit: the stage-1 velocities */
+    double *fStart, *fEnd; /* explicit: knot forces at the start and end of the internal step */
     double *xTrial, *grad, *dir, *backupX, *backupV;
     double *xPrev;        /* quasistatic: the equilibrium before the last one (secant predictor) */
     double *backupPrev;
     int hasPrev;
     double h;             /* internal step of the objective; 0 = static */
+    double resFloor;      /* N, residual accepted whatever the tolerance (0 but in SDIRK stages) */
 
     AclBand *bandRaw, *bandWork; /* per fiber */
     double *bandStore;
 
-    int stepIterations;
-    double stepResidual;
+    double hNext;         /* implicit and explicit: the next internal step (s); 0 = none yet */
+    int grown;            /* explicit: steps accepted in a row since dt last changed */
+
+    StepStats st;         /* of the last step */
     AclOutputs out;
     double *outStore;
 };
@@ -84,14 +109,23 @@ void acl_params_default(AclParams *p)
     p->axialLaw = ACL_AXIAL_LINEAR;
     p->transitionStrain = 0.06; /* Blankevoort & Huiskes 1991 */
     p->maxIterations = 100;
+    p->relTol = 1e-4;
+    p->absTol = 1e-7;
+}
+
+/* lo excluded when loOpen, hi excluded when hiOpen */
+static int check_range(const char *name, double v, double lo, double hi, int loOpen, int hiOpen, char *err,
+                       size_t n)
+{
+    if (isfinite(v) && (loOpen ? v > lo : v >= lo) && (hiOpen ? v < hi : v <= hi)) return 0;
+    snprintf(err, n, "parameter %s = %g is outside the accepted range %s%g, %g%s", name, v,
+             loOpen ? "(" : "[", lo, hi, hiOpen ? ")" : "]");
+    return 1;
 }
 
 static int check_real(const char *name, double v, double lo, double hi, int loOpen, char *err, size_t n)
 {
-    if (isfinite(v) && (loOpen ? v > lo : v >= lo) && v <= hi) return 0;
-    snprintf(err, n, "parameter %s = %g is outside the accepted range %s%g, %g]", name, v,
-             loOpen ? "(" : "[", lo, hi);
-    return 1;
+    return check_range(name, v, lo, hi, loOpen, 0, err, n);
 }
 
 static int check_int(const char *name, int v, int lo, int hi, char *err, size_t n)
@@ -103,20 +137,22 @@ static int check_int(const char *name, int v, int lo, int hi, char *err, size_t 
 
 int acl_params_check(const AclParams *p, char *err, size_t n)
 {
-    return check_int("particlesPerFiber", p->particlesPerFiber, 2, 1000, err, n) ||
+    return check_int("particlesPerFiber", p->particlesPerFiber, 2, 2560, err, n) ||
            check_real("stiffness", p->stiffness, 0.0, 1e12, 1, err, n) ||
            check_real("damping", p->damping, 0.0, 1e9, 0, err, n) ||
            check_real("bendingStiffness", p->bendingStiffness, 0.0, 1e3, 0, err, n) ||
            check_real("bendingDamping", p->bendingDamping, 0.0, 1e3, 0, err, n) ||
            check_real("interFiberViscosity", p->interFiberViscosity, 0.0, 1e9, 0, err, n) ||
            check_real("mass", p->mass, 0.0, 1e3, 1, err, n) ||
-           check_int("solver", p->solver, ACL_SOLVER_QUASISTATIC, ACL_SOLVER_IMPLICIT, err, n) ||
+           check_int("solver", p->solver, ACL_SOLVER_QUASISTATIC, ACL_SOLVER_BACKWARD_EULER, err, n) ||
            check_real("tolerance", p->tolerance, 1e-12, 1e3, 0, err, n) ||
            check_real("maxStep", p->maxStep, 0.0, 10.0, 1, err, n) ||
            check_int("geometryOutputs", p->geometryOutputs, 0, 1, err, n) ||
            check_int("axialLaw", p->axialLaw, ACL_AXIAL_LINEAR, ACL_AXIAL_BLANKEVOORT, err, n) ||
            check_real("transitionStrain", p->transitionStrain, 0.0, 0.5, 1, err, n) ||
-           check_int("maxIterations", p->maxIterations, 1, 100000, err, n);
+           check_int("maxIterations", p->maxIterations, 1, 100000, err, n) ||
+           check_range("relTol", p->relTol, 0.0, 1.0, 1, 1, err, n) ||
+           check_real("absTol", p->absTol, 0.0, 1e-2, 1, err, n);
 }
 
 /* ------------------------------------------------------------------ */
@@ -187,6 +223,7 @@ static double objective(AclModel *m, const double *x, int f0, int f1, double *gr
         if (hess) acl_band_zero(&m->bandRaw[f]);
         const double *xf = x + 3 * (size_t)f * (size_t)M;
         const double *x0f = m->x0 + 3 * (size_t)f * (size_t)M;
+        const double *xdf = m->xDir + 3 * (size_t)f * (size_t)M;
 
         for (int s = 0; s < M - 1; s++) {
             const AclAxial *ax = &m->axial[f * (M - 1) + s];
@@ -203,7 +240,7 @@ static double objective(AclModel *m, const double *x, int f0, int f1, double *gr
             }
             if (h > 0.0 && m->mu > 0.0) {
                 double n0[3], dx[3], dx0[3];
-                v3_sub(x0f + 3 * (s + 1), x0f + 3 * s, n0);
+                v3_sub(xdf + 3 * (s + 1), xdf + 3 * s, n0);
                 double l0 = v3_norm(n0);
                 if (l0 > 0.0) {
                     v3_scale(n0, 1.0 / l0, n0);
@@ -246,7 +283,7 @@ static double objective(AclModel *m, const double *x, int f0, int f1, double *gr
             double mub = m->mub[f * M + j];
             if (h > 0.0 && mub > 0.0) {
                 double W[27], dX[9], w[3] = {0, 0, 0};
-                acl_bend_rate_jacobian(x0f + 3 * (j - 1), x0f + 3 * j, x0f + 3 * (j + 1), W);
+                acl_bend_rate_jacobian(xdf + 3 * (j - 1), xdf + 3 * j, xdf + 3 * (j + 1), W);
                 for (int k = 0; k < 9; k++) dX[k] = xf[3 * (j - 1) + k] - x0f[3 * (j - 1) + k];
                 for (int r = 0; r < 3; r++)
                     for (int k = 0; k < 9; k++) w[r] += W[9 * r + k] * dX[k];
@@ -393,12 +430,12 @@ static int minimize(AclModel *m, int f0, int f1, char *err, size_t errLen)
     for (int it = 0; it < m->p.maxIterations; it++) {
         double phi = objective(m, m->x, f0, f1, m->grad, 1);
         res = residual(m, m->grad, f0, f1);
-        m->stepIterations++;
+        m->st.iterations++;
         if (!isfinite(phi) || isnan(res)) {
             snprintf(err, errLen, "non-finite energy or force (fibers %d-%d)", f0 + 1, f1);
             return 1;
         }
-        if (res <= m->p.tolerance) {
+        if (res <= fmax(m->p.tolerance, m->resFloor)) {
             int kicked = 0;
             for (int f = f0; f < f1; f++) {
                 int negative = 0;
@@ -406,7 +443,7 @@ static int minimize(AclModel *m, int f0, int f1, char *err, size_t errLen)
                     kicked |= buckle_kick(m, f);
             }
             if (!kicked) {
-                m->stepResidual = fmax(m->stepResidual, res);
+                m->st.residual = fmax(m->st.residual, res);
                 return 0;
             }
             kicks++;
@@ -467,7 +504,7 @@ static int minimize(AclModel *m, int f0, int f1, char *err, size_t errLen)
         memcpy(m->x + off, m->xTrial + off, len * sizeof(double));
     }
     snprintf(err, errLen, "Newton did not converge in %d iterations (residual %.3g N > tolerance %.3g N)",
-             m->p.maxIterations, res, m->p.tolerance);
+             m->p.maxIterations, res, fmax(m->p.tolerance, m->resFloor));
     return 1;
 }
 
@@ -581,9 +618,11 @@ static int static_path(AclModel *m, const double target[12], char *err, size_t e
             done = s;
             memcpy(m->pose, pose, sizeof pose);
             ds *= 2.0;
+            m->st.steps++;
             continue;
         }
         memcpy(m->x, m->x0, n * sizeof(double));
+        m->st.rejected++;
         ds *= 0.5;
         if (ds < 1.0 / (1 << MAX_BISECTIONS)) return 1;
         logf_(m, ACL_LOG_DEBUG, "quasistatic: halving the pose increment to %g (%s)", ds, err);
@@ -593,14 +632,17 @@ static int static_path(AclModel *m, const double target[12], char *err, size_t e
 
 static int coupled(const AclModel *m) { return m->etaLink > 0.0 && m->N >= 2 && m->M > 2; }
 
-/* One backward Euler step of length h to `pose` from the state (x, v). */
-static int implicit_substep(AclModel *m, const double pose[12], double h, char *err, size_t errLen)
+/* One backward Euler step of length h to `pose` from the state (x, v), the
+ * damping directions frozen at the start (dirAtGuess = 0) or at the Newton
+ * guess x + h v (1: the SDIRK stages, where the start is no state). */
+static int implicit_substep(AclModel *m, const double pose[12], double h, int dirAtGuess, char *err, size_t errLen)
 {
     size_t n = nState(m);
     memcpy(m->x0, m->x, n * sizeof(double));
     memcpy(m->v0, m->v, n * sizeof(double));
     for (size_t k = 0; k < n; k++) m->x[k] += h * m->v[k];
     place_tibia(m, m->x, pose);
+    memcpy(m->xDir, dirAtGuess ? m->x : m->x0, n * sizeof(double));
     m->h = h;
     int fail = 0;
     if (coupled(m)) fail = minimize(m, 0, m->N, err, errLen);
@@ -618,7 +660,7 @@ static int implicit_substep(AclModel *m, const double pose[12], double h, char *
 
 /* Backward Euler from the current pose to `target` over h seconds, pose
  * interpolated across the step, internal steps <= maxStep, halved on failure. */
-static int implicit_path(AclModel *m, const double target[12], double h, char *err, size_t errLen)
+static int backward_euler_path(AclModel *m, const double target[12], double h, char *err, size_t errLen)
 {
     double from[12], pose[12];
     memcpy(from, m->pose, sizeof from);
@@ -628,16 +670,352 @@ static int implicit_path(AclModel *m, const double target[12], double h, char *e
         double s = fmin(1.0, done + ds);
         if (1.0 - s < 1e-12) s = 1.0;
         interpolate_to(from, target, s, pose);
-        if (implicit_substep(m, pose, (s - done) * h, err, errLen) == 0) {
+        if (implicit_substep(m, pose, (s - done) * h, 0, err, errLen) == 0) {
             done = s;
             memcpy(m->pose, pose, sizeof pose);
             ds = fmin(2.0 * ds, dsMax);
+            m->st.steps++;
             continue;
         }
+        m->st.rejected++;
         ds *= 0.5;
         if (ds < dsMax / (1 << MAX_BISECTIONS)) return 1;
-        logf_(m, ACL_LOG_DEBUG, "implicit: halving the internal step to %g s (%s)", ds * h, err);
+        logf_(m, ACL_LOG_DEBUG, "backward Euler: halving the internal step to %g s (%s)", ds * h, err);
     }
+    return 0;
+}
+
+/* Adaptive solvers: the internal step to take at t seconds into a
+ * communication step of h for the proposal H: the rest of the communication
+ * step when H reaches its end (to rounding; *last is then set), else half
+ * the rest when H would leave less than H, so that no sliver of a step is
+ * left (its inertia term m/h^2 would swamp the Newton residual). */
+static double step_to_take(double t, double h, double H, int *last)
+{
+    double rest = h - t;
+    *last = H >= rest * (1.0 - 1e-12);
+    if (*last) return rest;
+    return H > 0.5 * rest ? 0.5 * rest : H;
+}
+
+/* An adaptive solver gives up when the step fell below MIN_STEP_RATIO of
+ * the communication step or after MAX_REJECTS rejections in a row (a
+ * controller that cannot find an acceptable step).  Nonzero then, with the
+ * message in err. */
+static int give_up(const char *solver, double t, double h, double next, int rejects, const char *why, char *err,
+                   size_t errLen)
+{
+    if (next >= MIN_STEP_RATIO * h && rejects < MAX_REJECTS) return 0;
+    snprintf(err, errLen, "%s solver gave up %.6g s into the communication step of %g s: %s, the internal step "
+             "would be %.3g s (%s)", solver, t, h, rejects >= MAX_REJECTS ? "too many rejections in a row"
+             : "step too small", next, why);
+    return 1;
+}
+
+/* Normalized local error of an SDIRK step, e_x = gamma H (v_2 - v_1) for
+ * every free knot relative to absTol + relTol L_f (L_f the rest length of
+ * the knot's fiber); the Euclidean norm per knot, which does not depend on
+ * the frame. */
+static double sdirk_error(const AclModel *m, double gH)
+{
+    const int M = m->M;
+    double worst = 0.0;
+    for (int f = 0; f < m->N; f++) {
+        double L = 0.0, e[3];
+        for (int s = 0; s < M - 1; s++) L += m->axial[f * (M - 1) + s].d0;
+        double scale = m->p.absTol + m->p.relTol * L;
+        for (int j = 1; j < M - 1; j++) {
+            size_t k = 3 * ((size_t)f * (size_t)M + (size_t)j);
+            for (int q = 0; q < 3; q++) e[q] = gH * (m->v[k + q] - m->vStage[k + q]);
+            worst = fmax(worst, v3_norm(e) / scale);
+        }
+    }
+    return worst;
+}
+
+/* Sets the tibial insertions of (x, v) for an SDIRK stage of length gH
+ * ending at `pose`, fraction s of the communication step of h seconds from
+ * `from` to `target`: v to their velocity u along the pose path (a central
+ * difference of it, O(1e-8) relative), x to their position minus gH u.  The
+ * stage, a backward Euler step from there, then places them at the pose and
+ * takes u as their velocity: the stage sees the insertions' motion at its
+ * own time, as a Runge-Kutta method must for a driven system (the stage
+ * difference quotient alone would be the mean velocity over the stage, an
+ * error of order H that the damping would carry into the result). */
+static void drive_insertions(AclModel *m, const double from[12], const double target[12], double h, double s,
+                             const double pose[12], double gH)
+{
+    const double ds = 1e-4;
+    double pa[12], pb[12];
+    acl_pose_interpolate(from, target, s - ds, pa);
+    acl_pose_interpolate(from, target, s + ds, pb);
+    for (int f = 0; f < m->N; f++) {
+        double a[3], b[3], *x = knot(m, m->x, f, m->M - 1), *v = knot(m, m->v, f, m->M - 1);
+        const double *local = m->tibiaLocal + 3 * f;
+        acl_pose_apply(pa, local, a);
+        acl_pose_apply(pb, local, b);
+        acl_pose_apply(pose, local, x);
+        for (int k = 0; k < 3; k++) {
+            v[k] = (b[k] - a[k]) / (2.0 * ds * h);
+            x[k] -= gH * v[k];
+        }
+    }
+}
+
+/* The two stages of an SDIRK step of length H, the stages ending at
+ * fractions s1 and s2 of the communication step, from the state (x, v)
+ * saved in (xn, vn); see sdirk_step. */
+static int sdirk_stages(AclModel *m, const double from[12], const double target[12], double h, double s1, double s2,
+                        double H, double pose[12], char *err, size_t errLen)
+{
+    const size_t n = nState(m);
+    const double g = SDIRK_GAMMA, gH = g * H;
+    interpolate_to(from, target, s1, pose);
+    drive_insertions(m, from, target, h, s1, pose, gH);
+    if (implicit_substep(m, pose, gH, 1, err, errLen)) return 1;
+    memcpy(m->vStage, m->v, n * sizeof(double));
+    for (size_t k = 0; k < n; k++) {
+        m->x[k] = m->xn[k] + (1.0 - g) * H * m->vStage[k];
+        m->v[k] = m->vn[k] + (1.0 - g) / g * (m->vStage[k] - m->vn[k]);
+    }
+    interpolate_to(from, target, s2, pose);
+    drive_insertions(m, from, target, h, s2, pose, gH);
+    return implicit_substep(m, pose, gH, 1, err, errLen);
+}
+
+/* One step of the 2-stage SDIRK of Alexander of length H from t (seconds
+ * into the communication step of h from `from` to `target`), from the state
+ * (x, v), which it saves in (xn, vn).  Stage i solves x_i = xhat + gamma H v_i,
+ * m (v_i - vhat) = gamma H F(x_i, v_i): the backward Euler step of length
+ * gamma H from (xhat, vhat).  Stage 1 from (x_n, v_n) to the pose at
+ * t + gamma H; stage 2 from xhat = x_n + (1 - gamma) H v_1, vhat = v_n +
+ * (1 - gamma) H F_1 / m with F_1 / m = (v_1 - v_n) / (gamma H), to the pose
+ * at t + H; the result (stiffly accurate) is stage 2.  The femoral
+ * insertions stay (v = 0); the tibial ones are driven (drive_insertions).
+ * On success *e is the normalized error estimate and pose the pose at t + H. */
+static int sdirk_step(AclModel *m, const double from[12], const double target[12], double h, double t, double H,
+                      int last, double pose[12], double *e, char *err, size_t errLen)
+{
+    const size_t n = nState(m);
+    const double gH = SDIRK_GAMMA * H;
+    double big = 0.0;
+    memcpy(m->xn, m->x, n * sizeof(double));
+    memcpy(m->vn, m->v, n * sizeof(double));
+    for (size_t k = 0; k < n; k++) big = fmax(big, fabs(m->x[k]));
+    /* The inertia term's gradient m/(gamma H)^2 (x - xhat - gamma H vhat) is
+     * rounded to ~eps |x| m/(gamma H)^2: short steps cannot get the residual
+     * below a small tolerance, whereas this floor moves the knots by 16 ulps
+     * of the largest coordinate only. */
+    m->resFloor = 16.0 * DBL_EPSILON * big * m->massKnot / (gH * gH);
+    int fail = sdirk_stages(m, from, target, h, (t + gH) / h, last ? 1.0 : (t + H) / h, H, pose, err, errLen);
+    m->resFloor = 0.0;
+    if (!fail) *e = sdirk_error(m, gH);
+    return fail;
+}
+
+/* Adaptive SDIRK from the current pose to `target` over h seconds.  An
+ * internal step is accepted when its error estimate err <= 1; the next one
+ * is H err^(-1/2) 0.9, within [0.2, 2] H (halved after a Newton failure),
+ * at most maxStep.  A step shortened to fit the communication step proposes
+ * no more than the step planned before, so that the next communication
+ * step starts from that. */
+static int sdirk_path(AclModel *m, const double target[12], double h, char *err, size_t errLen)
+{
+    const size_t n = nState(m);
+    double from[12], pose[12], t = 0.0, H = m->hNext > 0.0 ? m->hNext : fmin(m->p.maxStep, h);
+    char why[256];
+    int rejects = 0;
+    memcpy(from, m->pose, sizeof from);
+    for (;;) {
+        int last;
+        double dt = step_to_take(t, h, H, &last), e = 0.0;
+        int fail = sdirk_step(m, from, target, h, t, dt, last, pose, &e, why, sizeof why);
+        if (!fail && e <= 1.0) {
+            double grow = e > 0.0 ? 0.9 / sqrt(e) : INFINITY;
+            H = dt < H ? fmin(H, dt * fmax(0.2, grow)) : dt * fmin(2.0, fmax(0.2, grow));
+            H = fmin(H, m->p.maxStep);
+            memcpy(m->pose, pose, sizeof pose);
+            m->st.steps++;
+            m->st.error = fmax(m->st.error, e);
+            rejects = 0;
+            if (last) break;
+            t += dt;
+            continue;
+        }
+        memcpy(m->x, m->xn, n * sizeof(double));
+        memcpy(m->v, m->vn, n * sizeof(double));
+        m->st.rejected++;
+        rejects++;
+        if (fail) H = 0.5 * dt;
+        else {
+            H = dt * fmax(0.2, 0.9 / sqrt(e));
+            snprintf(why, sizeof why, "error estimate %.3g > 1", e);
+        }
+        if (give_up("implicit", t, h, H, rejects, why, err, errLen)) return 1;
+        logf_(m, ACL_LOG_DEBUG, "implicit: step of %g s at %g s rejected (%s), retrying with %g s", dt, t, why, H);
+    }
+    m->hNext = H;
+    return 0;
+}
+
+/* Connector forces on every knot at (x, v), into F (3NM): elastic, and
+ * viscous with the directions at x (axial damping along the segments,
+ * bending damping through W(x), inter-fiber viscosity between the knots j of
+ * the objective's pairs of fibers).  Returns the elastic energy; *power is
+ * the viscous dissipation rate (W). */
+static double forces(AclModel *m, const double *x, const double *v, double *F, double *power)
+{
+    const int N = m->N, M = m->M;
+    const size_t n = nState(m);
+    double U = objective(m, x, 0, N, F, 0), P = 0.0; /* m->h = 0: the elastic energy */
+    for (size_t k = 0; k < n; k++) F[k] = -F[k];
+    for (int f = 0; f < N; f++) {
+        const size_t o = 3 * (size_t)f * (size_t)M;
+        const double *xf = x + o, *vf = v + o;
+        double *Ff = F + o;
+        for (int s = 0; s < M - 1 && m->mu > 0.0; s++) {
+            double d[3], dv[3];
+            v3_sub(xf + 3 * (s + 1), xf + 3 * s, d);
+            double l = v3_norm(d);
+            if (!(l > 0.0)) continue;
+            v3_scale(d, 1.0 / l, d);
+            v3_sub(vf + 3 * (s + 1), vf + 3 * s, dv);
+            double q = v3_dot(d, dv);
+            for (int k = 0; k < 3; k++) {
+                Ff[3 * (s + 1) + k] -= m->mu * q * d[k];
+                Ff[3 * s + k] += m->mu * q * d[k];
+            }
+            P += m->mu * q * q;
+        }
+        for (int j = 1; j < M - 1; j++) {
+            double mub = m->mub[f * M + j], W[27], w[3] = {0, 0, 0};
+            if (!(mub > 0.0)) continue;
+            acl_bend_rate_jacobian(xf + 3 * (j - 1), xf + 3 * j, xf + 3 * (j + 1), W);
+            for (int r = 0; r < 3; r++)
+                for (int k = 0; k < 9; k++) w[r] += W[9 * r + k] * vf[3 * (j - 1) + k];
+            for (int k = 0; k < 9; k++) Ff[3 * (j - 1) + k] -= mub * (W[k] * w[0] + W[9 + k] * w[1] + W[18 + k] * w[2]);
+            P += mub * v3_dot(w, w);
+        }
+    }
+    if (m->etaLink > 0.0 && N >= 2) {
+        int pairs = N == 2 ? 1 : N;
+        for (int pi = 0; pi < pairs; pi++) {
+            size_t a = 3 * (size_t)pi * (size_t)M, b = 3 * (size_t)((pi + 1) % N) * (size_t)M;
+            for (int j = 1; j < M - 1; j++) {
+                double e[3];
+                for (int k = 0; k < 3; k++) e[k] = v[a + 3 * j + k] - v[b + 3 * j + k];
+                for (int k = 0; k < 3; k++) {
+                    F[a + 3 * j + k] -= m->etaLink * e[k];
+                    F[b + 3 * j + k] += m->etaLink * e[k];
+                }
+                P += m->etaLink * v3_dot(e, e);
+            }
+        }
+    }
+    *power = P;
+    return U;
+}
+
+/* Kinetic energy of the free knots (J). */
+static double kinetic_energy(const AclModel *m, const double *v)
+{
+    double K = 0.0;
+    for (int f = 0; f < m->N; f++)
+        for (int j = 1; j < m->M - 1; j++) {
+            const double *vj = v + 3 * ((size_t)f * (size_t)m->M + (size_t)j);
+            K += 0.5 * m->massKnot * v3_dot(vj, vj);
+        }
+    return K;
+}
+
+/* The explicit solver's first step: maxStep, the communication step or the
+ * stability limit of the stiffest oscillation, 2 / omega with omega^2 =
+ * 4 lambda / massKnot (a knot between two segments of stiffness lambda, the
+ * same for every segment), whichever is smallest.  The energy balance then
+ * adjusts it. */
+static double first_explicit_step(const AclModel *m, double h)
+{
+    double dt = fmin(m->p.maxStep, h), lambda = m->axial[0].lambda;
+    if (m->massKnot > 0.0) dt = fmin(dt, sqrt(m->massKnot / lambda));
+    return dt;
+}
+
+/* Semi-implicit (symplectic) Euler from the current pose to `target` over h
+ * seconds: v += dt F(x, v) / massKnot, then x += dt v on the free knots; the
+ * insertions move with the pose interpolated across the communication step
+ * (velocity: displacement / dt).  Each step must balance its energy: with
+ * E = kinetic + elastic energy, W the work of the insertions on the
+ * ligament and D the dissipated energy (both trapezoidal over the step),
+ *   |E_1 - E_0 - (W - D)| <= relTol max(E_0, E_1, |W|) + absTol^2 stiffness,
+ * else dt is halved and the step retried; after GROW_AFTER accepted steps in
+ * a row dt grows by GROW_FACTOR, up to maxStep.  A step shortened to fit the
+ * communication step leaves dt as it was. */
+static int explicit_path(AclModel *m, const double target[12], double h, char *err, size_t errLen)
+{
+    const int N = m->N, M = m->M;
+    const size_t n = nState(m);
+    const double eFloor = m->p.absTol * m->p.absTol * m->p.stiffness; /* J: a displacement absTol */
+    double from[12], pose[12], t = 0.0, dt = m->hNext > 0.0 ? m->hNext : first_explicit_step(m, h);
+    double P0, U0 = forces(m, m->x, m->v, m->fStart, &P0), K0 = kinetic_energy(m, m->v);
+    int rejects = 0;
+    memcpy(from, m->pose, sizeof from);
+    for (;;) {
+        int last;
+        double tau = step_to_take(t, h, dt, &last);
+        memcpy(m->xn, m->x, n * sizeof(double));
+        memcpy(m->vn, m->v, n * sizeof(double));
+        interpolate_to(from, target, last ? 1.0 : (t + tau) / h, pose);
+        for (int f = 0; f < N; f++)
+            for (int j = 1; j < M - 1; j++) {
+                size_t k = 3 * ((size_t)f * (size_t)M + (size_t)j);
+                for (int q = 0; q < 3; q++) {
+                    m->v[k + q] = m->vn[k + q] + tau * m->fStart[k + q] / m->massKnot;
+                    m->x[k + q] = m->xn[k + q] + tau * m->v[k + q];
+                }
+            }
+        place_tibia(m, m->x, pose);
+        double W = 0.0; /* work of the insertions on the ligament */
+        for (int f = 0; f < N; f++)
+            for (int j = 0; j < M; j += M - 1) {
+                size_t k = 3 * ((size_t)f * (size_t)M + (size_t)j);
+                for (int q = 0; q < 3; q++) m->v[k + q] = (m->x[k + q] - m->xn[k + q]) / tau;
+            }
+        double P1, U1 = forces(m, m->x, m->v, m->fEnd, &P1), K1 = kinetic_energy(m, m->v);
+        for (int f = 0; f < N; f++)
+            for (int j = 0; j < M; j += M - 1) {
+                size_t k = 3 * ((size_t)f * (size_t)M + (size_t)j);
+                for (int q = 0; q < 3; q++)
+                    W -= 0.5 * (m->fStart[k + q] + m->fEnd[k + q]) * (m->x[k + q] - m->xn[k + q]);
+            }
+        double D = 0.5 * tau * (P0 + P1), E0 = K0 + U0, E1 = K1 + U1;
+        double ratio = fabs(E1 - E0 - (W - D)) / (m->p.relTol * fmax(fmax(E0, E1), fabs(W)) + eFloor);
+        if (ratio <= 1.0) {
+            memcpy(m->fStart, m->fEnd, n * sizeof(double));
+            P0 = P1, U0 = U1, K0 = K1;
+            memcpy(m->pose, pose, sizeof pose);
+            m->st.steps++;
+            m->st.error = fmax(m->st.error, ratio);
+            rejects = 0;
+            if (++m->grown >= GROW_AFTER) {
+                dt = fmin(GROW_FACTOR * dt, m->p.maxStep);
+                m->grown = 0;
+            }
+            if (last) break;
+            t += tau;
+            continue;
+        }
+        char why[128];
+        snprintf(why, sizeof why, "energy balance defect %.3g of its tolerance", ratio);
+        memcpy(m->x, m->xn, n * sizeof(double));
+        memcpy(m->v, m->vn, n * sizeof(double));
+        m->st.rejected++;
+        rejects++;
+        m->grown = 0;
+        dt = 0.5 * tau;
+        if (give_up("explicit", t, h, dt, rejects, why, err, errLen)) return 1;
+        logf_(m, ACL_LOG_DEBUG, "explicit: step of %g s at %g s rejected (%s), retrying with %g s", tau, t, why, dt);
+    }
+    m->hNext = dt;
     return 0;
 }
 
@@ -692,7 +1070,7 @@ static void knot_force(const AclModel *m, int f, int j, int dynamic, double F[3]
 static void compute_outputs(AclModel *m)
 {
     const int N = m->N, M = m->M;
-    const int dynamic = m->p.solver == ACL_SOLVER_IMPLICIT;
+    const int dynamic = m->p.solver != ACL_SOLVER_QUASISTATIC;
     AclOutputs *o = &m->out;
     memset(o->tibiaF, 0, sizeof o->tibiaF);
     memset(o->tibiaM, 0, sizeof o->tibiaM);
@@ -749,8 +1127,11 @@ static void compute_outputs(AclModel *m)
         o->area[0] = o->area[1] = o->area[2] = o->volume = 0.0;
         memset(o->fiberShape, 0, 3 * (size_t)N * ACL_SHAPE_POINTS * sizeof(double));
     }
-    o->iterations = m->stepIterations;
-    o->residual = m->stepResidual;
+    o->iterations = m->st.iterations;
+    o->residual = m->st.residual;
+    o->steps = m->st.steps;
+    o->rejectedSteps = m->st.rejected;
+    o->errorEstimate = m->st.error;
 }
 
 /* ------------------------------------------------------------------ */
@@ -775,7 +1156,7 @@ static int allocate(AclModel *m)
     m->axial = calloc(N * (M - 1), sizeof *m->axial);
     m->phi0 = calloc(3 * N * M, sizeof(double));
     m->tibiaLocal = calloc(3 * N, sizeof(double));
-    m->x = calloc(11 * n, sizeof(double));
+    m->x = calloc(17 * n, sizeof(double));
     m->bandRaw = calloc(2 * N, sizeof(AclBand));
     size_t nb = 3 * (M > 2 ? M - 2 : 0), bandLen = nb * (BAND_KD + 1);
     m->bandStore = calloc(2 * N * bandLen + 1, sizeof(double));
@@ -795,6 +1176,12 @@ static int allocate(AclModel *m)
     m->backupV = m->x + 8 * n;
     m->xPrev = m->x + 9 * n;
     m->backupPrev = m->x + 10 * n;
+    m->xDir = m->x + 11 * n;
+    m->xn = m->x + 12 * n;
+    m->vn = m->x + 13 * n;
+    m->vStage = m->x + 14 * n;
+    m->fStart = m->x + 15 * n;
+    m->fEnd = m->x + 16 * n;
     m->bandWork = m->bandRaw + N;
     for (size_t f = 0; f < 2 * N; f++) {
         m->bandRaw[f].n = (int)nb;
@@ -930,27 +1317,36 @@ int acl_model_step(AclModel *m, const double pose[12], double h, char *err, size
         return 1;
     }
     if (check_pose(pose, err, errLen)) return 1;
-    if (!isfinite(h) || h < 0.0 || (m->p.solver == ACL_SOLVER_IMPLICIT && h == 0.0)) {
+    const int dynamic = m->p.solver != ACL_SOLVER_QUASISTATIC;
+    if (!isfinite(h) || h < 0.0 || (dynamic && h == 0.0)) {
         snprintf(err, errLen, "communication step %g s is not allowed (%s)", h,
-                 m->p.solver == ACL_SOLVER_IMPLICIT ? "implicit needs h > 0" : "needs h >= 0");
+                 dynamic ? "the dynamic solvers need h > 0" : "needs h >= 0");
         return 1;
     }
     size_t n = nState(m);
-    double pose0[12];
+    double pose0[12], hNext = m->hNext;
     memcpy(m->backupX, m->x, n * sizeof(double));
     memcpy(m->backupV, m->v, n * sizeof(double));
     memcpy(m->backupPrev, m->xPrev, n * sizeof(double));
-    int hadPrev = m->hasPrev;
+    int hadPrev = m->hasPrev, grown = m->grown;
+    StepStats st = m->st;
     memcpy(pose0, m->pose, sizeof pose0);
-    m->stepIterations = 0;
-    m->stepResidual = 0.0;
-    int fail = m->p.solver == ACL_SOLVER_QUASISTATIC ? static_path(m, pose, err, errLen)
-                                                     : implicit_path(m, pose, h, err, errLen);
-    if (fail) {
+    memset(&m->st, 0, sizeof m->st);
+    int fail;
+    switch (m->p.solver) {
+    case ACL_SOLVER_QUASISTATIC: fail = static_path(m, pose, err, errLen); break;
+    case ACL_SOLVER_IMPLICIT: fail = sdirk_path(m, pose, h, err, errLen); break;
+    case ACL_SOLVER_EXPLICIT: fail = explicit_path(m, pose, h, err, errLen); break;
+    default: fail = backward_euler_path(m, pose, h, err, errLen); break;
+    }
+    if (fail) { /* everything a step or a state depends on, as before */
         memcpy(m->x, m->backupX, n * sizeof(double));
         memcpy(m->v, m->backupV, n * sizeof(double));
         memcpy(m->xPrev, m->backupPrev, n * sizeof(double));
         m->hasPrev = hadPrev;
+        m->hNext = hNext;
+        m->grown = grown;
+        m->st = st;
         memcpy(m->pose, pose0, sizeof pose0);
         logf_(m, ACL_LOG_WARNING, "step refused, state kept: %s", err);
         return 1;
@@ -1162,19 +1558,19 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
 /* ------------------------------------------------------------------ */
 /* State: save and restore (acl_model.h; the byte codec is state.h)
  *
- * Model state, format version 1.  Little-endian, written field by field
+ * Model state, format version 2.  Little-endian, written field by field
  * (never a struct), no padding, no pointers:
  *
  *   u32  tag 0x4D4C4341 (the bytes "ACLM")
  *   u32  format version (ACL_MODEL_STATE_VERSION)
  *   u32  N, fibers (1..ACL_MAX_FIBERS)
- *   u32  M, knots per fiber (2..1000, = particlesPerFiber)
+ *   u32  M, knots per fiber (2..2560, = particlesPerFiber)
  *   the parameters in effect, in AclParams order:
  *        i32 particlesPerFiber, f64 stiffness, f64 damping,
  *        f64 bendingStiffness, f64 bendingDamping, f64 interFiberViscosity,
  *        f64 mass, i32 solver, f64 tolerance, f64 maxStep,
  *        i32 geometryOutputs, i32 axialLaw, f64 transitionStrain,
- *        i32 maxIterations
+ *        i32 maxIterations, f64 relTol, f64 absTol
  *   u64  fingerprint of the constants built from the specimen and the
  *        parameters (FNV-1a 64 of N, M, every axial connector's law, lambda,
  *        d0, et, the rest angles, bending stiffness and damping per knot, the
@@ -1185,6 +1581,13 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
  *   u32  hasPrev (0 or 1): the quasistatic secant predictor has a history
  *   i32  iterations of the last step (>= 0)
  *   f64  largest knot force residual of the last step (>= 0)
+ *   i32  internal steps accepted in the last step (>= 0)
+ *   i32  internal steps rejected in the last step (>= 0)
+ *   f64  error estimate of the last step (>= 0)
+ *   f64  implicit and explicit: the next internal step (s, 0..maxStep; 0:
+ *        none proposed yet)
+ *   i32  explicit: steps accepted in a row since the step last changed
+ *        (0..3)
  *   f64  x[3NM]      knot positions, fiber by fiber, knot by knot, x y z (m)
  *   f64  v[3NM]      knot velocities (m/s)
  *   f64  xPrev[3NM]  the equilibrium before the last one (secant predictor)
@@ -1196,7 +1599,7 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
  * the same bits in the same binary. */
 
 #define ACL_MODEL_STATE_TAG UINT32_C(0x4D4C4341)
-#define ACL_MODEL_STATE_VERSION 1u
+#define ACL_MODEL_STATE_VERSION 2u
 
 static uint64_t fingerprint(const AclModel *m)
 {
@@ -1230,8 +1633,13 @@ static void write_state(const AclModel *m, AclStateWriter *w)
     acl_sw_u64(w, fingerprint(m));
     acl_sw_f64s(w, m->pose, 12);
     acl_sw_u32(w, m->hasPrev ? 1u : 0u);
-    acl_sw_i32(w, m->stepIterations);
-    acl_sw_f64(w, m->stepResidual);
+    acl_sw_i32(w, m->st.iterations);
+    acl_sw_f64(w, m->st.residual);
+    acl_sw_i32(w, m->st.steps);
+    acl_sw_i32(w, m->st.rejected);
+    acl_sw_f64(w, m->st.error);
+    acl_sw_f64(w, m->hNext);
+    acl_sw_i32(w, m->grown);
     acl_sw_f64s(w, m->x, n);
     acl_sw_f64s(w, m->v, n);
     acl_sw_f64s(w, m->xPrev, n);
@@ -1240,7 +1648,7 @@ static void write_state(const AclModel *m, AclStateWriter *w)
 /* Bytes of a model state of N fibers of M knots (the layout above). */
 static size_t state_size_for(int N, int M)
 {
-    const size_t header = 4 * 4 + ACL_STATE_PARAMS_BYTES + 8, scalars = 12 * 8 + 4 + 4 + 8;
+    const size_t header = 4 * 4 + ACL_STATE_PARAMS_BYTES + 8, scalars = 12 * 8 + 4 + 4 + 8 + 4 + 4 + 8 + 8 + 4;
     return header + scalars + 3 * (3 * (size_t)N * (size_t)M) * 8;
 }
 
@@ -1271,14 +1679,52 @@ typedef struct {
     size_t dataPos; /* offset of pose[12] */
 } StateHeader;
 
+/* The scalars between the pose and the arrays. */
+typedef struct {
+    uint32_t hasPrev;
+    StepStats st;
+    double hNext;
+    int grown;
+} StateScalars;
+
+/* Reads the scalars and checks their ranges (p: the state's parameters). */
+static int read_scalars(AclStateReader *r, const AclParams *p, StateScalars *s)
+{
+    int32_t iterations = 0, steps = 0, rejected = 0, grown = 0;
+    acl_sr_u32(r, &s->hasPrev, "hasPrev");
+    if (!r->failed && s->hasPrev > 1) return acl_sr_fail(r, "hasPrev = %lu (0 or 1)", (unsigned long)s->hasPrev);
+    acl_sr_i32(r, &iterations, "the iterations of the last step");
+    if (!r->failed && iterations < 0) return acl_sr_fail(r, "negative iteration count %ld", (long)iterations);
+    acl_sr_f64(r, &s->st.residual, "the residual of the last step");
+    if (!r->failed && !(isfinite(s->st.residual) && s->st.residual >= 0.0))
+        return acl_sr_fail(r, "the residual of the last step (%g) is not a finite value >= 0", s->st.residual);
+    acl_sr_i32(r, &steps, "the internal steps of the last step");
+    acl_sr_i32(r, &rejected, "the rejected internal steps of the last step");
+    if (!r->failed && (steps < 0 || rejected < 0))
+        return acl_sr_fail(r, "negative internal step counts %ld, %ld", (long)steps, (long)rejected);
+    acl_sr_f64(r, &s->st.error, "the error estimate of the last step");
+    if (!r->failed && !(isfinite(s->st.error) && s->st.error >= 0.0))
+        return acl_sr_fail(r, "the error estimate of the last step (%g) is not a finite value >= 0", s->st.error);
+    acl_sr_f64(r, &s->hNext, "the next internal step");
+    if (!r->failed && !(s->hNext >= 0.0 && s->hNext <= p->maxStep))
+        return acl_sr_fail(r, "the next internal step (%g s) is outside [0, maxStep = %g s]", s->hNext, p->maxStep);
+    acl_sr_i32(r, &grown, "the accepted steps in a row");
+    if (!r->failed && (grown < 0 || grown >= GROW_AFTER))
+        return acl_sr_fail(r, "%ld accepted steps in a row (0..%d)", (long)grown, GROW_AFTER - 1);
+    s->st.iterations = (int)iterations;
+    s->st.steps = (int)steps;
+    s->st.rejected = (int)rejected;
+    s->grown = (int)grown;
+    return r->failed;
+}
+
 /* Reads and checks the whole state (header, sizes, ranges, finite values)
  * without storing the arrays; h gets the header. */
 static int check_state(const unsigned char *buf, size_t size, StateHeader *h, char *err, size_t errLen)
 {
     AclStateReader r;
-    uint32_t tag = 0, version = 0, N = 0, M = 0, hasPrev = 0;
-    int32_t iterations = 0;
-    double residual = 0.0;
+    uint32_t tag = 0, version = 0, N = 0, M = 0;
+    StateScalars sc;
     char why[256];
     acl_sr_init(&r, buf, size, err, errLen);
     acl_sr_u32(&r, &tag, "the model state tag");
@@ -1293,7 +1739,7 @@ static int check_state(const unsigned char *buf, size_t size, StateHeader *h, ch
     acl_sr_u32(&r, &M, "the number of knots per fiber");
     if (r.failed) return 1;
     if (N < 1 || N > ACL_MAX_FIBERS) return acl_sr_fail(&r, "model state with %lu fibers (1..%d)", (unsigned long)N, ACL_MAX_FIBERS);
-    if (M < 2 || M > 1000) return acl_sr_fail(&r, "model state with %lu knots per fiber (2..1000)", (unsigned long)M);
+    if (M < 2 || M > 2560) return acl_sr_fail(&r, "model state with %lu knots per fiber (2..2560)", (unsigned long)M);
     h->N = (int)N;
     h->M = (int)M;
     if (acl_state_read_params(&r, &h->p)) return 1;
@@ -1309,13 +1755,7 @@ static int check_state(const unsigned char *buf, size_t size, StateHeader *h, ch
                            expected, h->N, h->M);
     h->dataPos = r.pos;
     acl_sr_finite(&r, NULL, 12, "the pose");
-    acl_sr_u32(&r, &hasPrev, "hasPrev");
-    if (!r.failed && hasPrev > 1) return acl_sr_fail(&r, "hasPrev = %lu (0 or 1)", (unsigned long)hasPrev);
-    acl_sr_i32(&r, &iterations, "the iterations of the last step");
-    if (!r.failed && iterations < 0) return acl_sr_fail(&r, "negative iteration count %ld", (long)iterations);
-    acl_sr_f64(&r, &residual, "the residual of the last step");
-    if (!r.failed && !(isfinite(residual) && residual >= 0.0))
-        return acl_sr_fail(&r, "the residual of the last step (%g) is not a finite value >= 0", residual);
+    if (read_scalars(&r, &h->p, &sc)) return 1;
     size_t n = 3 * (size_t)h->N * (size_t)h->M;
     acl_sr_finite(&r, NULL, n, "the knot positions");
     acl_sr_finite(&r, NULL, n, "the knot velocities");
@@ -1365,6 +1805,8 @@ static int params_differ(const AclParams *a, const AclParams *b, char *err, size
     INT_FIELD(axialLaw)
     REAL_FIELD(transitionStrain)
     INT_FIELD(maxIterations)
+    REAL_FIELD(relTol)
+    REAL_FIELD(absTol)
 #undef INT_FIELD
 #undef REAL_FIELD
     return 0;
@@ -1375,8 +1817,7 @@ int acl_model_state_read(AclModel *m, const unsigned char *buf, size_t size, cha
     StateHeader h;
     AclStateReader r;
     char why[256];
-    uint32_t hasPrev = 0;
-    int32_t iterations = 0;
+    StateScalars sc;
     if (!m || !buf) {
         snprintf(err, errLen, "acl_model_state_read: NULL argument");
         return 1;
@@ -1401,15 +1842,15 @@ int acl_model_state_read(AclModel *m, const unsigned char *buf, size_t size, cha
     acl_sr_init(&r, buf, size, err, errLen);
     acl_sr_bytes(&r, NULL, h.dataPos, "the header");
     acl_sr_finite(&r, m->pose, 12, "the pose");
-    acl_sr_u32(&r, &hasPrev, "hasPrev");
-    acl_sr_i32(&r, &iterations, "the iterations of the last step");
-    acl_sr_f64(&r, &m->stepResidual, "the residual of the last step");
+    read_scalars(&r, &h.p, &sc);
     acl_sr_finite(&r, m->x, n, "the knot positions");
     acl_sr_finite(&r, m->v, n, "the knot velocities");
     acl_sr_finite(&r, m->xPrev, n, "the previous equilibrium");
     if (r.failed) return 1; /* cannot happen: check_state read the same */
-    m->hasPrev = (int)hasPrev;
-    m->stepIterations = (int)iterations;
+    m->hasPrev = (int)sc.hasPrev;
+    m->st = sc.st;
+    m->hNext = sc.hNext;
+    m->grown = sc.grown;
     m->h = 0.0;
     compute_outputs(m);
     return 0;

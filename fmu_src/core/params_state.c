@@ -17,6 +17,8 @@ void acl_state_write_params(AclStateWriter *w, const AclParams *p)
     acl_sw_i32(w, p->axialLaw);
     acl_sw_f64(w, p->transitionStrain);
     acl_sw_i32(w, p->maxIterations);
+    acl_sw_f64(w, p->relTol);
+    acl_sw_f64(w, p->absTol);
 }
 
 static void read_int(AclStateReader *r, int *v, const char *what)
@@ -42,5 +44,7 @@ int acl_state_read_params(AclStateReader *r, AclParams *p)
     read_int(r, &p->axialLaw, "parameter axialLaw");
     acl_sr_f64(r, &p->transitionStrain, "parameter transitionStrain");
     read_int(r, &p->maxIterations, "parameter maxIterations");
+    acl_sr_f64(r, &p->relTol, "parameter relTol");
+    acl_sr_f64(r, &p->absTol, "parameter absTol");
     return r->failed;
 }

@@ -16,6 +16,7 @@ list(APPEND ACLFIBER_C_TESTS
     test_hessian
     test_jacobian
     test_state
+    test_solvers
 )
 
 # test_prom and test_state read data/specimens/human_lenhart2015 from the repository.

@@ -122,14 +122,17 @@ int main(void)
     fail |= check_at(&s, &p, slack, "slack");
     fail |= check_at(&s, &p, buckled, "buckled");
 
-    /* the implicit solver's outputs depend on the step: refused */
-    p.solver = ACL_SOLVER_IMPLICIT;
-    char err[256];
-    double J[ACL_JAC_ROWS(NF) * 12];
-    AclModel *m = acl_model_create(&s, &p, s.acquisitionPose, NULL, err, sizeof err);
-    REQUIRE(m != NULL);
-    CHECK(acl_model_pose_jacobian(m, J, err, sizeof err) != 0 && strstr(err, "quasistatic"), "implicit: %s", err);
-    acl_model_free(m);
+    /* the dynamic solvers' outputs depend on the step: refused */
+    for (int solver = ACL_SOLVER_IMPLICIT; solver <= ACL_SOLVER_BACKWARD_EULER; solver++) {
+        p.solver = solver;
+        char err[256];
+        double J[ACL_JAC_ROWS(NF) * 12];
+        AclModel *m = acl_model_create(&s, &p, s.acquisitionPose, NULL, err, sizeof err);
+        REQUIRE(m != NULL);
+        CHECK(acl_model_pose_jacobian(m, J, err, sizeof err) != 0 && strstr(err, "quasistatic"), "solver %d: %s", solver,
+              err);
+        acl_model_free(m);
+    }
     (void)fail;
     return check_finish();
 }

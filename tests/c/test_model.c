@@ -822,7 +822,7 @@ static void test_trajectory_and_invariance(const char *label, const double e0[NF
 }
 
 /* ------------------------------------------------------------------ */
-/* 9. Implicit solver: dissipation, relaxation, slow motion */
+/* 9. Backward Euler solver: dissipation, relaxation, slow motion */
 
 static double kinetic(const AclModel *m, const double *prev, double h, double massKnot)
 {
@@ -845,20 +845,20 @@ static void copy_knots(const AclModel *m, double *out)
     for (int f = 0; f < N; f++) memcpy(out + 3 * (size_t)f * (size_t)M, acl_model_knots(m, f), 3 * (size_t)M * sizeof(double));
 }
 
-static void test_implicit(void)
+static void test_backward_euler(void)
 {
     Spec *sp = curved_specimen(MIXED);
     AclParams p;
     acl_params_default(&p);
     p.particlesPerFiber = MK;
-    p.solver = ACL_SOLVER_IMPLICIT;
+    p.solver = ACL_SOLVER_BACKWARD_EULER;
     p.tolerance = 1e-9;
     const double h = p.maxStep; /* one internal step per call: the knot FD is the solver's velocity */
     double P0[12], P1[12];
     trajectory_pose(2, P0);
     trajectory_pose(6, P1); /* sudden change of ~1 mm and 0.16 rad */
 
-    snprintf(g_ctx, sizeof g_ctx, "implicit: sudden pose change");
+    snprintf(g_ctx, sizeof g_ctx, "backward Euler: sudden pose change");
     AclModel *m = create(sp, &p, P0);
     AclParams pq = p;
     pq.solver = ACL_SOLVER_QUASISTATIC;
@@ -886,7 +886,7 @@ static void test_implicit(void)
                   n + 1, Eprev, E, E - Eprev, allowed);
             Eprev = E;
         }
-        printf("  implicit, pose held: mechanical energy %.6g J -> %.6g J over %d steps; largest rise %.3g of the "
+        printf("  backward Euler, pose held: mechanical energy %.6g J -> %.6g J over %d steps; largest rise %.3g of the "
                "allowed rounding\n", E0, Eprev, n, worstRise);
         CHECK(n == 1000, "stopped after %d steps", n);
         CHECK(Eprev < 0.999 * E0, "no dissipation: %.6g -> %.6g J", E0, Eprev);
@@ -915,7 +915,7 @@ static void test_implicit(void)
         ps.maxStep = 0.1;
         double P[12];
         trajectory_pose(0, P);
-        snprintf(g_ctx, sizeof g_ctx, "implicit: slow motion, %g s per pose", T);
+        snprintf(g_ctx, sizeof g_ctx, "backward Euler: slow motion, %g s per pose", T);
         m = create(sp, &ps, P);
         q = create(sp, &pq, P);
         if (m && q) {
@@ -934,7 +934,7 @@ static void test_implicit(void)
                 for (int f = 0; f < NF; f++)
                     errFib[run] = fmax(errFib[run], fabs(o->fiberForce[f] - oq->fiberForce[f]) / oq->ligamentForce);
                 if (run == 1) {
-                    snprintf(g_ctx, sizeof g_ctx, "implicit: slow motion, %g s per pose, pose %d", T, k);
+                    snprintf(g_ctx, sizeof g_ctx, "backward Euler: slow motion, %g s per pose, pose %d", T, k);
                     CHECK_CLOSE(o->ligamentForce, oq->ligamentForce, 1e-3, 0.0);
                     for (int f = 0; f < NF; f++)
                         CHECK_CLOSE(o->fiberForce[f], oq->fiberForce[f], 1e-3, 1e-3 * oq->ligamentForce);
@@ -945,8 +945,8 @@ static void test_implicit(void)
         acl_model_free(q);
         m = q = NULL;
     }
-    snprintf(g_ctx, sizeof g_ctx, "implicit: slow motion, convergence");
-    printf("  implicit slow motion: max |F - F_qs| / |F_qs|: ligament %.3g (10 s/pose) -> %.3g (50 s/pose), "
+    snprintf(g_ctx, sizeof g_ctx, "backward Euler: slow motion, convergence");
+    printf("  backward Euler slow motion: max |F - F_qs| / |F_qs|: ligament %.3g (10 s/pose) -> %.3g (50 s/pose), "
            "fibers %.3g -> %.3g of the ligament force\n", errLig[0], errLig[1], errFib[0], errFib[1]);
     CHECK(errLig[1] < errLig[0] / 3.0, "ligament force error %.3g -> %.3g: not ~1/T", errLig[0], errLig[1]);
     CHECK(errFib[1] < errFib[0] / 3.0, "fiber force error %.3g -> %.3g: not ~1/T", errFib[0], errFib[1]);
@@ -977,7 +977,7 @@ static void test_oscillator(void)
         AclParams p;
         acl_params_default(&p);
         p.particlesPerFiber = 3;
-        p.solver = ACL_SOLVER_IMPLICIT;
+        p.solver = ACL_SOLVER_BACKWARD_EULER;
         p.damping = dampings[id];
         /* the inertial term m/h^2 (x - x0 - h v0), m/h^2 = 3.5e8 N/m, gives
          * the residual a rounding floor ~ 3.5e8 N/m x ulp(0.015 m) ~ 1.2e-9 N;
@@ -1144,7 +1144,7 @@ static void lateral_case(int N, int M, double bendingDamping, double viscosity)
     AclParams p;
     acl_params_default(&p);
     p.particlesPerFiber = M;
-    p.solver = ACL_SOLVER_IMPLICIT;
+    p.solver = ACL_SOLVER_BACKWARD_EULER;
     p.damping = 0.0;
     p.bendingStiffness = 0.0;
     p.bendingDamping = bendingDamping;
@@ -1368,9 +1368,9 @@ static void test_bad_input(void)
     BAD_INT(particlesPerFiber, 1);
     BAD_INT(particlesPerFiber, 0);
     BAD_INT(particlesPerFiber, -5);
-    BAD_INT(particlesPerFiber, 1001);
+    BAD_INT(particlesPerFiber, 2561);
     GOOD(particlesPerFiber, 2);
-    GOOD(particlesPerFiber, 1000);
+    GOOD(particlesPerFiber, 2560);
     BAD_REAL(stiffness, 0.0);
     BAD_REAL(stiffness, -1.0);
     BAD_REAL(stiffness, NAN);
@@ -1388,7 +1388,7 @@ static void test_bad_input(void)
     BAD_REAL(mass, -0.035);
     BAD_REAL(mass, NAN);
     BAD_INT(solver, 0);
-    BAD_INT(solver, 3);
+    BAD_INT(solver, 5);
     BAD_REAL(tolerance, 0.0);
     BAD_REAL(tolerance, -1e-6);
     BAD_REAL(tolerance, NAN);
@@ -1430,7 +1430,7 @@ static void test_bad_input(void)
      * message, outputs and knots as before */
     AclParams p = d;
     p.particlesPerFiber = MK;
-    for (int solver = ACL_SOLVER_QUASISTATIC; solver <= ACL_SOLVER_IMPLICIT; solver++) {
+    for (int solver = ACL_SOLVER_QUASISTATIC; solver <= ACL_SOLVER_BACKWARD_EULER; solver++) {
         p.solver = solver;
         double P[12];
         trajectory_pose(1, P);
@@ -1477,7 +1477,7 @@ static void test_bad_input(void)
         }
         /* negative and non-finite communication steps */
         snprintf(g_ctx, sizeof g_ctx, "acl_model_step bad h, solver %d", solver);
-        double hs[3] = {-0.01, NAN, solver == ACL_SOLVER_IMPLICIT ? 0.0 : -INFINITY};
+        double hs[3] = {-0.01, NAN, solver != ACL_SOLVER_QUASISTATIC ? 0.0 : -INFINITY};
         for (int i = 0; i < 3; i++) {
             err[0] = 0;
             CHECK(acl_model_step(m, P, hs[i], err, sizeof err) != 0 && err[0] != 0, "h = %g accepted", hs[i]);
@@ -1498,7 +1498,7 @@ int main(void)
     test_buckling();
     test_trajectory_and_invariance("taut", TAUT, 0);
     test_trajectory_and_invariance("slack and taut", MIXED, 1);
-    test_implicit();
+    test_backward_euler();
     test_oscillator();
     test_lateral_damping();
     test_geometry();

@@ -1,5 +1,5 @@
 /* The model state round trip (acl_model.h: acl_model_state_*), on the
- * default specimen data/specimens/human_lenhart2015 with both solvers:
+ * default specimen data/specimens/human_lenhart2015 with every solver:
  *   - the codec of state.h writes the documented little-endian bytes;
  *   - a state written after some steps and restored into a fresh model
  *     (acl_model_create_from_state) or into an existing model of the same
@@ -30,7 +30,9 @@
 /* Byte offsets in a model state (the layout documented in model.c). */
 #define OFF_VERSION 4
 #define OFF_PARTICLES 16
-#define OFF_X (16 + ACL_STATE_PARAMS_BYTES + 8 + 96 + 4 + 4 + 8)
+#define OFF_HASPREV (16 + ACL_STATE_PARAMS_BYTES + 8 + 96)
+#define OFF_HNEXT (OFF_HASPREV + 4 + 4 + 8 + 4 + 4 + 8)
+#define OFF_X (OFF_HNEXT + 8 + 4)
 
 /* Flexion: the tibia rotated by -deg about the femur z axis (as in README.md),
  * with a small anterior drawer. */
@@ -41,8 +43,8 @@ static void flexion_pose(double deg, double pose[12])
     memcpy(pose, P, sizeof P);
 }
 
-/* Every output as one vector (iterations as a double). */
-static size_t output_count(int N) { return (size_t)N * (4 + 3 * ACL_SHAPE_POINTS) + 3 * 3 + 1 + 3 + 1 + 1 + 1 + 1; }
+/* Every output as one vector (the counts as doubles). */
+static size_t output_count(int N) { return (size_t)N * (4 + 3 * ACL_SHAPE_POINTS) + 3 * 3 + 1 + 3 + 1 + 1 + 5; }
 
 static void output_vector(const AclModel *m, double *y)
 {
@@ -62,6 +64,9 @@ static void output_vector(const AclModel *m, double *y)
     y[k++] = o->energy;
     y[k++] = (double)o->iterations;
     y[k++] = o->residual;
+    y[k++] = (double)o->steps;
+    y[k++] = (double)o->rejectedSteps;
+    y[k++] = o->errorEstimate;
 }
 
 /* Outputs and knots of a and b agree bit for bit. */
@@ -160,9 +165,10 @@ static int test_codec(void)
     return 0;
 }
 
-/* Round trip with one solver: steps, save, restore into a fresh and into an
- * existing model, step all three. */
-static int test_round_trip(const AclSpecimen *s, int solver)
+/* Round trip with one solver: steps of h seconds, save, restore into a fresh
+ * and into an existing model, step all three.  For the adaptive solvers the
+ * state is saved mid-run: their internal step carries over. */
+static int test_round_trip(const AclSpecimen *s, int solver, double h)
 {
     char err[512];
     snprintf(g_ctx, sizeof g_ctx, "round trip, solver %d", solver);
@@ -171,7 +177,7 @@ static int test_round_trip(const AclSpecimen *s, int solver)
     p.stiffness = 347079.306; /* the specimen's parameter line */
     p.solver = solver;
     p.maxStep = 2.5e-3;
-    const double h = 0.01;
+    p.relTol = 1e-3; /* the adaptive solvers: bits matter here, not accuracy */
     double pose[12];
     flexion_pose(0.0, pose);
     AclModel *m = acl_model_create(s, &p, pose, NULL, err, sizeof err);
@@ -197,6 +203,10 @@ static int test_round_trip(const AclSpecimen *s, int solver)
     AclModel *fresh = acl_model_create_from_state(s, buf, size, NULL, err, sizeof err);
     REQUIRE(fresh != NULL);
     CHECK(same_model_bits(m, fresh), "a fresh model restored from the state has other outputs or knots");
+    size_t sf = 0;
+    unsigned char *bf = state_of(fresh, &sf);
+    CHECK(bf && sf == size && memcmp(bf, buf, size) == 0, "the restored model writes another state");
+    free(bf);
     CHECK(acl_model_state_read(existing, buf, size, err, sizeof err) == 0, "read into an existing model: %s", err);
     CHECK(same_model_bits(m, existing), "an existing model restored from the state has other outputs or knots");
 
@@ -271,8 +281,8 @@ static int test_refusals(const char *specimenPath, const AclSpecimen *s)
     bad[0] ^= 1;
     expect_refused(target, bad, size, "not a model state", "wrong tag");
     memcpy(bad, buf, size);
-    bad[OFF_VERSION] = 2;
-    expect_refused(target, bad, size, "version", "version 2");
+    bad[OFF_VERSION] = 1;
+    expect_refused(target, bad, size, "version", "version 1");
     memcpy(bad, buf, size);
     bad[OFF_PARTICLES] = 1;
     expect_refused(target, bad, size, "particlesPerFiber", "particlesPerFiber = 1");
@@ -283,9 +293,13 @@ static int test_refusals(const char *specimenPath, const AclSpecimen *s)
         acl_sw_f64(&w, NAN);
         expect_refused(target, bad, size, "knot positions", "a NaN knot");
         memcpy(bad, buf, size);
-        acl_sw_init(&w, bad + OFF_X - 8 - 4 - 4, 4); /* hasPrev */
+        acl_sw_init(&w, bad + OFF_HASPREV, 4);
         acl_sw_u32(&w, 7);
         expect_refused(target, bad, size, "hasPrev", "hasPrev = 7");
+        memcpy(bad, buf, size);
+        acl_sw_init(&w, bad + OFF_HNEXT, 8);
+        acl_sw_f64(&w, 2.0 * p.maxStep);
+        expect_refused(target, bad, size, "next internal step", "an internal step above maxStep");
     }
     CHECK(acl_model_state_read(target, buf, size, err, sizeof err) == 0, "the intact state is accepted: %s", err);
     CHECK(same_model_bits(m, target), "the intact state restores");
@@ -341,8 +355,10 @@ int main(int argc, char **argv)
         return 1;
     }
     test_codec();
-    test_round_trip(&s, ACL_SOLVER_QUASISTATIC);
-    test_round_trip(&s, ACL_SOLVER_IMPLICIT);
+    test_round_trip(&s, ACL_SOLVER_QUASISTATIC, 0.01);
+    test_round_trip(&s, ACL_SOLVER_BACKWARD_EULER, 0.01);
+    test_round_trip(&s, ACL_SOLVER_IMPLICIT, 0.01);
+    test_round_trip(&s, ACL_SOLVER_EXPLICIT, 1e-3); /* steps of ~1e-6 s: keep it short */
     test_refusals(path, &s);
     acl_specimen_free(&s);
     return check_finish();

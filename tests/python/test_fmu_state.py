@@ -41,14 +41,15 @@ from fmpy.fmi2 import fmi2FMUstate
 from fmpy.fmi3 import fmi3Byte, fmi3FMUState
 
 from fmus import FMUS as FMU, REPO, SPECIMEN, require
-from slave import Slave as BaseSlave, bits, status_of
-H = 0.01
+from slave import H, Slave as BaseSlave, bits, status_of
+
 ERROR = 3
-QUASISTATIC, IMPLICIT = 1, 2
+QUASISTATIC, IMPLICIT, EXPLICIT, BACKWARD_EULER = 1, 2, 3, 4
 # Steps before the state is taken (k) and after (n), per solver: the
 # quasistatic ones reach 40 deg, through the slack and buckled strands.
-STEPS = {QUASISTATIC: (20, 20), IMPLICIT: (8, 8)}
-SOLVERS = [pytest.param(QUASISTATIC, id="quasistatic"), pytest.param(IMPLICIT, id="implicit")]
+STEPS = {QUASISTATIC: (20, 20), IMPLICIT: (8, 8), EXPLICIT: (4, 4), BACKWARD_EULER: (8, 8)}
+SOLVERS = [pytest.param(QUASISTATIC, id="quasistatic"), pytest.param(IMPLICIT, id="implicit"),
+           pytest.param(EXPLICIT, id="explicit"), pytest.param(BACKWARD_EULER, id="backwardEuler")]
 VERSIONS = [pytest.param(2, id="fmi2"), pytest.param(3, id="fmi3")]
 
 
@@ -191,10 +192,13 @@ def layout(data):
     o["fibers"] = o["section"]
     o["knots"] = o["fibers"] + 4
     o["pose"] = o["knots"] + 4 + 4
-    o["specimen"] = o["pose"] + 96 + 92
+    params = 5 * 4 + 11 * 8                  # ACL_STATE_PARAMS_BYTES
+    o["specimen"] = o["pose"] + 96 + params
     (spec_len,) = struct.unpack_from("<I", data, o["specimen"])
     o["model"] = o["specimen"] + 4 + spec_len + 8
-    o["model_x"] = o["model"] + 16 + 92 + 8 + 96 + 16
+    # tag, version, N, M; parameters; fingerprint; pose; hasPrev, iterations,
+    # residual; steps, rejected, error estimate, next step, grown (model.c)
+    o["model_x"] = o["model"] + 16 + params + 8 + 96 + 16 + 28
     return o
 
 
