@@ -240,6 +240,23 @@ def cmd_info(args):
     return EXIT_OK
 
 
+def cmd_bench(args):
+    from . import bench
+
+    fmu_path = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
+    specimen_dir = _specimen_dir(None)
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr,
+                                                                      flush=True))
+    say(f"solver benchmark ({'quick' if args.quick else 'full'}) of {fmu_path} on "
+        f"{specimen_dir.name} ...")
+    doc = bench.run_bench(fmu_path, specimen_dir, quick=args.quick, progress=say)
+    written = bench.write_outputs(doc, Path(args.out), plot=not args.no_plots)
+    sys.stdout.write(bench.summary_text(doc))
+    say(f"wrote {len(written)} files to {args.out} "
+        f"({doc['metadata']['runs']} runs, {doc['metadata']['bench_wall_s']:.0f} s)")
+    return EXIT_OK
+
+
 def make_parser():
     p = argparse.ArgumentParser(
         prog="aclfiber",
@@ -308,6 +325,22 @@ def make_parser():
     dr.add_argument("--no-plots", action="store_true", help="skip drawer.png")
     dr.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     dr.set_defaults(func=cmd_drawer)
+
+    bn = sub.add_parser(
+        "bench", help="work-precision benchmark of the FMU's solvers",
+        description="Sweep every solver's tolerance on three scenarios of the default specimen "
+                    "(quasistatic PROM, the PROM at 120 deg/s, a fast drawer), a resolution "
+                    "study, the cost of switching model parts off and the IPOPT comparison; "
+                    "writes work_precision.json, summary.md and the figures.")
+    bn.add_argument("--quick", action="store_true",
+                    help="coarser sweeps, fewer poses, resolution up to 160 knots (< 1 min)")
+    bn.add_argument("--out", metavar="DIR", default="results/bench",
+                    help="output folder (default results/bench)")
+    bn.add_argument("--fmu", metavar="PATH",
+                    help="ACL FMU (default: dist/ACLFiber_fmi2.fmu of the repository)")
+    bn.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    bn.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    bn.set_defaults(func=cmd_bench)
 
     bd = sub.add_parser("build", help="build the FMI 2 and FMI 3 FMUs for a specimen",
                         description="Configure and build buildscripts/ with CMake in "

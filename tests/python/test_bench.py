@@ -1,0 +1,158 @@
+"""`aclfiber bench --quick`: the structure of what it writes (work_precision.json,
+summary.md, the figures), not its timings.  Runs the quick bench once
+(< 1 min on the 2-core VM) through the CLI in a subprocess."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from fmus import FMU2, REPO, require
+
+from aclfiber import bench  # noqa: E402
+
+RECORD_KEYS = {"scenario": str, "solver": str, "tolerance": float, "particlesPerFiber": int,
+               "cpu_s": (float, type(None)), "wall_s": (float, type(None)),
+               "max_force_error_N": (float, type(None)),
+               "max_position_error_m": (float, type(None)),
+               "steps": int, "failed": bool, "failure": (str, type(None))}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    require(FMU2)
+    out = tmp_path_factory.mktemp("bench")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
+    proc = subprocess.run([sys.executable, "-m", "aclfiber.cli", "bench", "--quick",
+                           "--out", str(out), "--fmu", str(FMU2)],
+                          capture_output=True, text=True, env=env, timeout=900)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    doc = json.loads((out / "work_precision.json").read_text())
+    return out, doc, proc
+
+
+def _number(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def test_metadata(quick):
+    _, doc, _ = quick
+    md = doc["metadata"]
+    for key in ("platform", "cpu_model", "date", "git_commit", "fmu", "fmu_sha256", "quick"):
+        assert key in md, key
+    assert md["quick"] is True
+    assert isinstance(md["platform"], str) and md["platform"]
+    assert set(doc["scenarios"]) == set(bench.SCENARIOS)
+
+
+def test_records(quick):
+    _, doc, _ = quick
+    assert doc["runs"], "no runs"
+    for r in doc["runs"]:
+        for key, typ in RECORD_KEYS.items():
+            assert key in r, (key, r)
+            if typ is float:
+                assert _number(r[key]), (key, r)
+            else:
+                assert isinstance(r[key], typ), (key, r)
+        assert r["scenario"] in bench.SCENARIOS
+        assert r["solver"] in bench.SOLVERS
+        if r["failed"]:
+            assert r["failure"], r
+            continue
+        assert r["failure"] is None
+        assert r["cpu_s"] > 0 and r["wall_s"] > 0, r
+        assert r["steps"] >= 0
+        for key in ("max_force_error_N", "max_position_error_m"):
+            # finite wherever the scenario's reference exists
+            if doc["references"][r["scenario"]]["run"]["failed"]:
+                continue
+            assert _number(r[key]) and math.isfinite(r[key]) and r[key] >= 0, (key, r)
+
+
+def test_every_scenario_and_solver_over_four_decades(quick):
+    _, doc, _ = quick
+    for scenario in bench.SCENARIOS:
+        solvers = bench.SCENARIO_SOLVERS[scenario]
+        assert set(doc["scenarios"][scenario]["solvers"]) == set(solvers)
+        for solver in solvers:
+            tols = [r["tolerance"] for r in doc["runs"]
+                    if r["scenario"] == scenario and r["solver"] == solver]
+            assert len(tols) >= 3, (scenario, solver, tols)
+            assert all(t > 0 for t in tols)
+            decades = math.log10(max(tols) / min(tols))
+            assert decades >= 4 - 1e-9, (scenario, solver, tols)
+    assert {"prom-dynamic", "drawer-fast"} <= set(bench.SCENARIOS)
+    assert set(bench.SOLVERS) <= {s for sc in bench.SCENARIO_SOLVERS.values() for s in sc}
+
+
+def test_references_and_bias(quick):
+    _, doc, _ = quick
+    for scenario in bench.SCENARIOS:
+        ref = doc["references"][scenario]
+        assert isinstance(ref["run"], dict) and "cpu_s" in ref["run"]
+        if scenario != "prom-quasistatic":
+            unc = ref["uncertainty"]
+            assert set(unc) >= {"max_force_difference_N", "max_position_difference_m"}
+            if not ref["run"]["failed"] and not ref["check"]["failed"]:
+                assert math.isfinite(unc["max_force_difference_N"])
+    bias = doc["model_bias"]["prom-dynamic"]
+    assert set(bias) >= {"max_force_difference_N", "max_position_difference_m"}
+
+
+def test_resolution(quick):
+    _, doc, _ = quick
+    res = doc["resolution"]
+    knots = [r["particlesPerFiber"] for r in res["records"] if r["in_study"]]
+    assert knots == [m for m in bench.RESOLUTION_KNOTS if m <= 160]
+    assert res["reference_particlesPerFiber"] == 320
+    for r in res["records"]:
+        if not r["failed"]:
+            assert r["cpu_s"] > 0 and r["cpu_s_per_pose"] > 0
+    assert "value" in res["slope"]
+    if len(res["slope"]["fitted_knots"]) >= 2:
+        assert math.isfinite(res["slope"]["value"])
+
+
+def test_switches_and_ipopt(quick):
+    _, doc, _ = quick
+    recs = doc["switches"]["records"]
+    names = {r["switch"] for r in recs}
+    assert names == {"bending", "inter-fiber viscosity", "geometry outputs", "dynamics",
+                     "resolution"}
+    assert {r["parameters"].get("particlesPerFiber") for r in recs
+            if r["switch"] == "resolution"} == {2, 5, 10}
+    for r in recs:
+        for key in ("cpu_s", "speedup", "max_force_change_N", "max_position_change_m"):
+            assert key in r
+        if not r["failed"]:
+            assert r["cpu_s"] > 0 and r["speedup"] > 0
+            assert math.isfinite(r["max_force_change_N"])
+    ip = doc["ipopt"]
+    assert isinstance(ip["available"], bool)
+    if ip["available"]:
+        assert ip["fmu_cpu_s"] > 0 and ip["ipopt_cpu_s"] > 0 and ip["ratio"] > 0
+    else:
+        assert ip["reason"]
+    assert len(doc["targets"]) == 4
+    for t in doc["targets"]:
+        assert t["met"] in (True, False, None)
+
+
+def test_files(quick):
+    out, doc, proc = quick
+    for name in bench.SCENARIOS:
+        png = out / f"work_precision_{name}.png"
+        assert png.exists() and png.stat().st_size > 1000, png
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "resolution.png").stat().st_size > 1000
+    md = (out / "summary.md").read_text()
+    for heading in ("## Targets", "## Switches", "## Resolution", "## IPOPT comparison",
+                    "## prom-quasistatic", "## prom-dynamic", "## drawer-fast"):
+        assert heading in md
+    assert "| target |" in proc.stdout  # the summary table on stdout
+    assert "reference" in proc.stderr    # progress on stderr
