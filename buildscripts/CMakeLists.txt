@@ -180,36 +180,29 @@ else()
     set(PLATFORM3 "${ARCH}-linux")
 endif()
 
-foreach(v 2 3)
-    set(target ACLFiber_fmi${v})
-    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/acl_adapter.c"
-                "${FMI_DIR}/fmi${v}Functions.c")
-    target_include_directories(${target} PRIVATE "${FMI_HEADERS}" "${FMI_DIR}" "${GEN_DIR}")
-    target_link_libraries(${target} PRIVATE aclcore)
+# One FMU binary: the shared FMI layer, the model's adapter, its core
+# library and generated header folder, into <binaryDir>/binaries/<platform>.
+function(add_fmu target identifier version adapter core generated binaryDir generatedTarget)
+    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/${adapter}"
+                "${FMI_DIR}/fmi${version}Functions.c")
+    target_include_directories(${target} PRIVATE "${FMI_HEADERS}" "${FMI_DIR}" "${generated}")
+    target_link_libraries(${target} PRIVATE ${core})
     set_target_properties(${target} PROPERTIES
-        OUTPUT_NAME ACLFiber PREFIX ""
+        OUTPUT_NAME ${identifier} PREFIX ""
         C_VISIBILITY_PRESET hidden
-        LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/fmi${v}/binaries/${PLATFORM${v}}"
-        RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/fmi${v}/binaries/${PLATFORM${v}}")
+        LIBRARY_OUTPUT_DIRECTORY "${binaryDir}/binaries/${PLATFORM${version}}"
+        RUNTIME_OUTPUT_DIRECTORY "${binaryDir}/binaries/${PLATFORM${version}}")
     if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND NOT ACL_SANITIZE)
         target_link_options(${target} PRIVATE "LINKER:--no-undefined")
     endif()
-    add_dependencies(${target} acl_generated)
+    add_dependencies(${target} ${generatedTarget})
+endfunction()
 
-    set(target ACLKnee_fmi${v})
-    add_library(${target} SHARED "${FMI_DIR}/fmu_instance.c" "${FMI_DIR}/knee_adapter.c"
-                "${FMI_DIR}/fmi${v}Functions.c")
-    target_include_directories(${target} PRIVATE "${FMI_HEADERS}" "${FMI_DIR}" "${KNEE_GEN_DIR}")
-    target_link_libraries(${target} PRIVATE kneecore)
-    set_target_properties(${target} PROPERTIES
-        OUTPUT_NAME ACLKnee PREFIX ""
-        C_VISIBILITY_PRESET hidden
-        LIBRARY_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/knee/fmi${v}/binaries/${PLATFORM${v}}"
-        RUNTIME_OUTPUT_DIRECTORY "${CMAKE_BINARY_DIR}/knee/fmi${v}/binaries/${PLATFORM${v}}")
-    if(CMAKE_SYSTEM_NAME STREQUAL "Linux" AND NOT ACL_SANITIZE)
-        target_link_options(${target} PRIVATE "LINKER:--no-undefined")
-    endif()
-    add_dependencies(${target} knee_generated)
+foreach(v 2 3)
+    add_fmu(ACLFiber_fmi${v} ACLFiber ${v} acl_adapter.c aclcore "${GEN_DIR}"
+            "${CMAKE_BINARY_DIR}/fmi${v}" acl_generated)
+    add_fmu(ACLKnee_fmi${v} ACLKnee ${v} knee_adapter.c kneecore "${KNEE_GEN_DIR}"
+            "${CMAKE_BINARY_DIR}/knee/fmi${v}" knee_generated)
 endforeach()
 
 # ---------------------------------------------------------------------------
