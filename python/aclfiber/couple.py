@@ -80,11 +80,6 @@ class CoupledRun:
         return np.linalg.norm(self.acl_force, axis=1)
 
 
-def _values(fmu: FMU, names) -> np.ndarray:
-    row = fmu.read_outputs()
-    return np.array([float(row[n]) for n in names])
-
-
 class _Knee:
     """The knee FMU's inputs by name, and its pose and coordinates."""
 
@@ -151,7 +146,7 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
             acl.set_parameters(acl_parameters)
             acl.set_inputs(pose)
             acl.initialize()
-            acl_FM = _values(acl, _ACL_OUT)
+            acl_FM = acl.read_reals(_ACL_OUT)
         K = np.zeros((6, 6))
         used = acl_FM                       # the ACL load the knee uses next
         t = 0.0
@@ -182,7 +177,7 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
                     acl.set_inputs(pose)        # x_n+1, after the knee
                     acl.do_step(t, step)
                 if acl is not None:
-                    acl_FM = _values(acl, _ACL_OUT)
+                    acl_FM = acl.read_reals(_ACL_OUT)
             except FMUError as e:
                 failure = f"at t = {t:.6g} s: {e}"
                 break

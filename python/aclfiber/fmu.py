@@ -265,8 +265,12 @@ class FMU:
         groups = collections.OrderedDict()
         col = 0
         fields = []
+        self._real_outputs = {}  # FMI 2 scalar name -> (variable, element)
         for v in self.outputs:
             n = _size(md, v)
+            if v.type in _REAL_TYPES:
+                for k, name in enumerate(scalar_names(md, v)):
+                    self._real_outputs[name] = (v, k)
             key = self._api_type(v)
             g = groups.setdefault(key, ([], [], []))
             g[0].append(v.valueReference)
@@ -503,6 +507,26 @@ class FMU:
             for c, val in zip(cols, vals):
                 flat[c] = val
         return flat
+
+    def read_reals(self, names):
+        """Some real outputs by FMI 2 scalar name, without reading every
+        output (for a master's inner loop)."""
+        try:
+            at = [self._real_outputs[n] for n in names]
+        except KeyError as e:
+            raise ValueError(f"{e.args[0]!r} is not a real output of {self.path}") from None
+        variables = list({id(v): v for v, _ in at}.values())
+        vrs = [v.valueReference for v in variables]
+        if self.fmi_version == 2:
+            vals = self._call("fmi2GetReal", self._slave.getReal, vrs)
+        else:
+            vals = self._call("fmi3GetFloat64", self._slave.getFloat64, vrs,
+                              sum(_size(self.md, v) for v in variables))
+        start, k = {}, 0
+        for v in variables:
+            start[id(v)] = k
+            k += _size(self.md, v) if self.fmi_version == 3 else 1
+        return np.array([vals[start[id(v)] + e] for v, e in at], dtype=float)
 
     def directional_derivative(self, unknowns, seed):
         """Derivatives of the outputs named in ``unknowns`` (FMI 2 scalar names

@@ -27,7 +27,7 @@ import zipfile
 import numpy as np
 import pytest
 
-from fmus import DIST, FMU2, REPO, missing, require
+from fmus import DIST, FMU2, FMUS, REPO, missing, require
 
 from aclfiber import couple, drawer, fmu as fmu_mod
 from aclfiber.trajectory import rot_x, rot_y
@@ -71,6 +71,19 @@ def restraint_force(slack, toe, k, u):
     if u <= 0.0:
         return 0.0
     return k * u * u / (2 * toe) if u < toe else k * (u - toe / 2)
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_read_reals_equals_the_full_read(version, knee):
+    """The master's inner loop reads only the ACL load (FMU.read_reals)."""
+    require(FMUS[version])
+    names = couple._ACL_OUT + ["fiber[2].force", "fiber[3].shape[4,2]"]
+    pose = np.concatenate([[0.0, 0.0, 0.002], np.eye(3).ravel()])
+    with fmu_mod.open_fmu(FMUS[version], inputs=pose) as f:
+        row = f.read_outputs()
+        assert list(f.read_reals(names)) == [float(row[n]) for n in names]
+        with pytest.raises(ValueError, match="solver.iterations"):
+            f.read_reals(["solver.iterations"])
 
 
 def test_every_run_completes(runs):
