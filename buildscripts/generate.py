@@ -388,7 +388,8 @@ def c_header(resolved, token, spec):
             loc = "OUTPUTS_PTR" if r["per_fiber"] else "OUTPUTS"
             off = f"offsetof({outputs}, {core})"
         w(f"    {{{_c_string(r['name'])}, {r['vr']}, {r['n']}, "
-          f"FMU_CAUSALITY_{r['causality'].upper()}, FMU_TYPE_{t.upper()}, {P}_AT_{loc}, {off}}},")
+          f"FMU_CAUSALITY_{r['causality'].upper()}, FMU_TYPE_{t.upper()}, {P}_AT_{loc}, {off}, "
+          f"{int(r['variability'] == 'tunable')}}},")
     w("};")
     w("")
     w("/* Start value of every scalar, indexed by FMI 2 value reference (0 for")

@@ -118,8 +118,9 @@ class Var:
     enum: Optional[str] = None
 
 
-def _param(name, type_, start, unit, description, core=None, enum=None, shape=()):
-    return Var(name, "parameter", "fixed", type_, start, unit, description, shape=shape,
+def _param(name, type_, start, unit, description, core=None, enum=None, shape=(),
+           variability="fixed"):
+    return Var(name, "parameter", variability, type_, start, unit, description, shape=shape,
                core=core if core is not None else name, enum=enum)
 
 
@@ -146,8 +147,14 @@ VARIABLES = [
         core=None),
     _param("particlesPerFiber", "Integer", 20, None, "Knots per fiber (M)"),
     _param("stiffness", "Real", 75000.0, "N/m",
-           "Axial stiffness of the whole ligament (all fibers straight and taut)"),
-    _param("damping", "Real", 5.0, "N.s/m", "Axial damping of the whole ligament"),
+           "Axial stiffness of the whole ligament (all fibers straight and taut), shared equally "
+           "by the fibers whose specimen line gives no stiffness"),
+    _param("stiffnessScale", "Real", 1.0, "1",
+           "Factor on every fiber's axial stiffness (tunable: takes effect at the next step)",
+           variability="tunable"),
+    _param("damping", "Real", 5.0, "N.s/m",
+           "Axial damping of the whole ligament, shared equally by the fibers whose specimen line "
+           "gives no damping"),
     _param("bendingStiffness", "Real", 1e-6, "N.m2", "Flexural rigidity EI of one fiber"),
     _param("bendingDamping", "Real", 1e-8, "N.m2.s", "Bending damping of one fiber"),
     _param("interFiberViscosity", "Real", 2.0, "N.s/m",
@@ -178,6 +185,8 @@ VARIABLES = [
          "fiberChord", per_fiber=True),
     _out("fiber.strain", "1", "Strain of fiber {fiber}: (length - rest length) / rest length",
          "fiberStrain", per_fiber=True),
+    _out("fiber.stiffness", "N", "Axial stiffness EA of fiber {fiber} per unit strain "
+         "(stiffnessScale included)", "fiberStiffness", per_fiber=True),
     _out("fiber.shape", "m", "Shape of fiber {fiber}: point k at fraction (k-1)/"
          f"{SHAPE_POINTS - 1} of its curvilinear length, coordinate j, femur frame "
          "(zero if geometryOutputs is false)", "fiberShape", shape=(SHAPE_POINTS, 3),

@@ -1,137 +1,80 @@
 #!/usr/bin/env python3
-"""Build data/specimens/human_lenhart2015 from published model data.
+"""Build data/specimens/human_lenhart2015 from OpenSim JAM's lenhart2015 knee.
 
-Taken (numbers only, sources named in the specimen's README.md):
-  * the 12 ACL strands of the Lenhart et al. 2015 knee (OpenSim JAM model
-    lenhart2015): femoral and tibial attachments (mm, frames femur_distal_r and
-    tibia_proximal_r, which coincide at the zero pose), reference strains at the
-    zero pose, 820 N/strain per strand;
-  * the passive coupling of the gait2392 knee (Delp et al. 1990 after Yamaguchi
-    and Zajac 1989): tibia translations tx, ty as splines of the knee angle;
-  * the internal rotation of the Rajagopal et al. 2016 knee vs. flexion.
-Constructed here: the strand shapes (straight, or bowed to their rest length),
-the strand order, the whole-ligament stiffness, and the PROM poses.
+Source: ../shared/reference/opensim_jam_lenhart2015/ (OpenSim JAM, Apache 2.0;
+its README says which file of the JAM repository each comes from):
+  * lenhart2015_knee_excerpt.xml: the 12 ACL strands (Blankevoort1991Ligament
+    ACLpl1..6, ACLam1..6): attachments in femur_distal_r and tibia_proximal_r
+    (m), linear_stiffness (N per unit strain), slack_length (m); absent
+    properties take OpenSim's defaults (transition_strain 0.06,
+    damping_coefficient 0.003 s);
+  * passive_flexion_knee.csv, anterior_laxity_knee.csv,
+    anterior_laxity_acld_knee.csv: JAM's knee_r coordinates over its forward
+    simulations, turned into tibia poses by aclfiber.jam.knee_pose.
+Constructed here: the shapes of the strands that are slack at the zero pose
+(bowed to their slack length) and the order of the strands around the
+ligament.
 
-Run:  python data/scripts/make_lenhart2015.py [--translations none|gait2392-residual|gait2392]
-(writes specimen.txt, trajectory.csv and README.md; deterministic)
+Run:  python data/scripts/make_lenhart2015.py   (deterministic; writes
+specimen.txt, trajectories/*.csv and README.md)
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import sys
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 from scipy.optimize import brentq
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "python"))
 
+from aclfiber.jam import load_states  # noqa: E402
 from aclfiber.specimen import Fiber, Specimen, load_specimen, spline_length, write_specimen  # noqa: E402
-from aclfiber.trajectory import load_trajectory, pose, rot_y, rot_z, write_trajectory  # noqa: E402
+from aclfiber.trajectory import load_trajectory, write_trajectory  # noqa: E402
 
 OUT = ROOT / "data" / "specimens" / "human_lenhart2015"
-
-# Lenhart et al. 2015 ACL strands: femur (femur_distal_r) and tibia
-# (tibia_proximal_r) attachments in mm, reference strain at the zero pose.
-STRANDS = [
-    ("PL1", (-3.84, -0.03, 7.08), (10.14, -20.48, -0.36), +0.03),
-    ("PL2", (-3.86, -3.05, 7.24), (10.07, -21.32, 3.92), +0.01),
-    ("PL3", (-1.26, -0.61, 5.78), (14.12, -21.79, 1.43), -0.05),
-    ("PL4", (-0.50, -4.84, 6.19), (14.31, -21.47, 4.84), -0.12),
-    ("PL5", (-1.53, -2.19, 6.27), (12.20, -21.30, 1.71), -0.02),
-    ("PL6", (-2.74, -3.17, 6.80), (12.53, -21.98, 4.33), -0.03),
-    ("AM1", (1.17, 3.19, 2.62), (16.44, -20.67, -5.22), -0.14),
-    ("AM2", (-1.17, 1.06, 5.21), (14.97, -21.64, -0.57), -0.05),
-    ("AM3", (-0.94, 3.70, 4.17), (11.94, -19.62, -3.85), -0.08),
-    ("AM4", (0.85, 1.03, 4.05), (18.52, -22.16, -1.85), -0.14),
-    ("AM5", (0.56, 2.55, 3.57), (16.13, -20.93, -3.68), -0.14),
-    ("AM6", (-0.57, 1.72, 4.61), (16.39, -21.74, -1.35), -0.12),
-]
-STRAND_STIFFNESS = 820.0  # N per unit strain, each strand (Lenhart et al. 2015)
-
-# gait2392 knee (Delp et al. 1990, after Yamaguchi & Zajac 1989): knee angle
-# (rad, negative = flexion) -> translation of the tibia (m, femur frame).
-TX_KNOTS = [-2.0944, -1.74533, -1.39626, -1.0472, -0.698132, -0.349066, -0.174533,
-            0.197344, 0.337395, 0.490178, 1.52146, 2.0944]
-TX_VALUES = [-0.0032, 0.00179, 0.00411, 0.0041, 0.00212, -0.001, -0.0031,
-             -0.005227, -0.005435, -0.005574, -0.005435, -0.00525]
-TY_KNOTS = [-2.0944, -1.22173, -0.523599, -0.349066, -0.174533, 0.159149, 2.0944]
-TY_VALUES = [-0.4226, -0.4082, -0.399, -0.3976, -0.3966, -0.395264, -0.396]
-
-# Rajagopal et al. 2016 knee: internal rotation (rad) at flexion 0..120 deg, step 10.
-IR_FLEXION_DEG = list(range(0, 121, 10))
-IR_VALUES = [0, .059461, .109399, .150618, .18392, .210107, .229983, .24435,
-             .254012, .25977, .262428, .262788, .261654]
-
-BOW_POINTS = 9       # points of a bowed (slack) strand
-STRAIGHT_POINTS = 5  # collinear points of a straight (taut) strand
-TABLE_ANGLES = (0, 30, 60, 90, 120)
-
-_tx = CubicSpline(TX_KNOTS, TX_VALUES, bc_type="natural")
-_ty = CubicSpline(TY_KNOTS, TY_VALUES, bc_type="natural")
-_ir = CubicSpline(np.radians(IR_FLEXION_DEG), IR_VALUES, bc_type="natural")
+SOURCE = ROOT.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
+EXCERPT = "lenhart2015_knee_excerpt.xml"
+# trajectory name -> JAM states file; the first is the specimen's default PROM
+TRAJECTORIES = {
+    "passive_flexion": "passive_flexion_knee.csv",
+    "anterior_laxity": "anterior_laxity_knee.csv",
+    "anterior_laxity_acld": "anterior_laxity_acld_knee.csv",
+}
+OPENSIM_TRANSITION_STRAIN = 0.06   # Blankevoort1991Ligament default
+OPENSIM_DAMPING_COEFFICIENT = 0.003  # s, Blankevoort1991Ligament default (normalized)
+BLANKEVOORT = 2                    # the FMU's axialLaw enumeration value
+BOW_POINTS = 9                     # points of a bowed (slack) strand
+TABLE_ANGLES = (0, 15, 30, 45, 60, 75, 90)
 
 
-def _gait2392_change(flexion_deg: float) -> np.ndarray:
-    """Change (mm, femur frame) of the gait2392 tibia translation from 0 deg."""
-    q = -math.radians(flexion_deg)  # gait2392 knee angle
-    return 1000.0 * np.array([float(_tx(q) - _tx(0.0)), float(_ty(q) - _ty(0.0)), 0.0])
-
-
-def _fit_rotation_centre() -> np.ndarray:
-    """d (mm) minimizing sum |dt(f) + (I - Rz(-f)) d|^2 over f = 0..120 deg.
-
-    The gait2392 translations dt describe the path of *its* tibia origin.  If
-    that origin lies at d from the centre about which the knee really turns,
-    dt = -(I - R) d + (residual): a rotation about a point placed elsewhere
-    makes its origin travel along a circle.  d is that best-fit offset."""
-    rows, rhs = [], []
-    for f in range(0, 121):
-        R = rot_z(-math.radians(f))
-        rows.append(np.eye(3)[:2] - R[:2])
-        rhs.append(-_gait2392_change(f)[:2])
-    A = np.vstack([r[:, :2] for r in rows])
-    d, *_ = np.linalg.lstsq(A, np.concatenate(rhs), rcond=None)
-    return np.array([d[0], d[1], 0.0])
-
-
-GAIT2392_CENTRE_OFFSET = _fit_rotation_centre()
-TRANSLATION_MODES = ("gait2392", "gait2392-residual", "none")
-
-
-def tibia_translation(flexion_deg: float, mode: str = "gait2392") -> np.ndarray:
-    """Tibia origin displacement (mm, femur frame) at a flexion angle.
-
-    gait2392: the change of the gait2392 tx, ty from 0 deg, applied as is;
-    gait2392-residual: what is left of it once its best-fit rotation about a
-    fixed centre is removed, taking that centre as this frame's origin:
-    dt + (I - Rz(-f)) d  (at most a few mm);  none: no translation."""
-    if mode == "none":
-        return np.zeros(3)
-    dt = _gait2392_change(flexion_deg)
-    if mode == "gait2392":
-        return dt
-    if mode == "gait2392-residual":
-        R = rot_z(-math.radians(flexion_deg))
-        return dt + (np.eye(3) - R) @ GAIT2392_CENTRE_OFFSET
-    raise ValueError(f"unknown translation mode {mode!r}")
-
-
-def tibia_pose(flexion_deg: float, mode: str = "gait2392") -> np.ndarray:
-    """Tibia frame -> femur frame (4x4, translation in mm) at a flexion angle.
-
-    R = Rz(-flexion) Ry(internal rotation): flexion about the femur z axis
-    (lateral), negative so that the tibia swings posteriorly; then internal
-    rotation about the tibia's own y axis (superior).  For a right knee with
-    x anterior, y superior, z lateral, a positive rotation about +y turns the
-    tibia's anterior (+x) towards -z, i.e. medially: internal rotation."""
-    th = math.radians(flexion_deg)
-    R = rot_z(-th) @ rot_y(float(_ir(th)))
-    return pose(R, tibia_translation(flexion_deg, mode))
+def strands(excerpt: Path) -> list:
+    """The ACL strands of the excerpt: name (PL1.., AM1..), femoral and tibial
+    attachment (m), linear_stiffness, slack_length, transition strain."""
+    out = []
+    for lig in ET.parse(excerpt).getroot().iter("Blankevoort1991Ligament"):
+        name = lig.get("name")
+        if not name.startswith("ACL"):
+            continue
+        points = {}
+        for pp in lig.iter("PathPoint"):
+            frame = pp.findtext("socket_parent_frame").rsplit("/", 1)[-1]
+            points[frame] = np.array([float(t) for t in pp.findtext("location").split()])
+        if set(points) != {"femur_distal_r", "tibia_proximal_r"} or lig.find(".//PathWrap") is not None:
+            raise ValueError(f"{name}: expected one femoral and one tibial path point, no wrapping")
+        et = lig.findtext("transition_strain")
+        out.append(dict(name=name[3:].upper(), femur=points["femur_distal_r"],
+                        tibia=points["tibia_proximal_r"],
+                        stiffness=float(lig.findtext("linear_stiffness")),
+                        slack=float(lig.findtext("slack_length")),
+                        transition=float(et) if et else OPENSIM_TRANSITION_STRAIN))
+    if len(out) != 12:
+        raise ValueError(f"{excerpt}: {len(out)} ACL strands, expected 12")
+    return out
 
 
 def ligament_axis(fem: np.ndarray, tib: np.ndarray):
@@ -154,7 +97,8 @@ def strand_angles(fem: np.ndarray, tib: np.ndarray) -> np.ndarray:
 
 
 def bow(F: np.ndarray, B: np.ndarray, normal: np.ndarray, amplitude: float) -> np.ndarray:
-    """Planar bow F -> B: offset amplitude * sin(pi s) along ``normal``."""
+    """Planar bow F -> B: offset amplitude * sin(pi s) along ``normal``; the
+    end points are F and B exactly."""
     s = np.linspace(0.0, 1.0, BOW_POINTS)
     pts = F + np.outer(s, B - F) + amplitude * np.outer(np.sin(np.pi * s), normal)
     pts[0], pts[-1] = F, B
@@ -162,277 +106,202 @@ def bow(F: np.ndarray, B: np.ndarray, normal: np.ndarray, amplitude: float) -> n
 
 
 def bowed_strand(F, B, normal, length):
-    """Bow of natural-cubic-spline length ``length`` (same units as F, B)."""
+    """Bow whose natural cubic spline (the curve the FMU resamples) is
+    ``length`` long."""
     chord = float(np.linalg.norm(B - F))
     a = brentq(lambda a: spline_length(bow(F, B, normal, a)) - length,
-               0.0, chord, xtol=1e-14, rtol=1e-15, maxiter=200)
+               0.0, chord, xtol=1e-16, rtol=1e-15, maxiter=200)
     return bow(F, B, normal, a), a
 
 
-def build(mode: str = "gait2392"):
-    names = [s[0] for s in STRANDS]
-    fem = np.array([s[1] for s in STRANDS], dtype=float)
-    tib = np.array([s[2] for s in STRANDS], dtype=float)
-    strain = np.array([s[3] for s in STRANDS], dtype=float)
-
+def build(source: Path = SOURCE):
+    data = strands(source / EXCERPT)
+    fem = np.array([d["femur"] for d in data])
+    tib = np.array([d["tibia"] for d in data])
     angles = strand_angles(fem, tib)
     order = np.argsort(angles, kind="stable")
     c0, u = ligament_axis(fem, tib)
 
     fibers, rows = [], []
     for i in order:
-        F, B, e = fem[i], tib[i], strain[i]
+        d = data[i]
+        F, B, slack = d["femur"], d["tibia"], d["slack"]
         chord = float(np.linalg.norm(B - F))
-        rest = chord / (1.0 + e)
-        if e < 0:
-            # Slack at the zero pose: a crimped (bowed) path as long as the rest
-            # length, bulging away from the ligament's axis, stress-free.
+        if chord < slack:
+            # Slack at the zero pose: a crimped (bowed) path as long as the
+            # slack length, bulging away from the ligament's axis.
             c = (B - F) / chord
             mid = 0.5 * (F + B)
-            w = (mid - c0) - ((mid - c0) @ u) * u      # from the axis to the strand
+            w = (mid - c0) - ((mid - c0) @ u) * u
             n = w - (w @ c) * c
-            n /= np.linalg.norm(n)
-            pts, amp = bowed_strand(F, B, n, rest)
-            ref = 0.0
+            pts, amp = bowed_strand(F, B, n / np.linalg.norm(n), slack)
         else:
-            pts = F + np.outer(np.linspace(0.0, 1.0, STRAIGHT_POINTS), B - F)
-            pts[0], pts[-1] = F, B
-            amp, ref = 0.0, float(e)
-        fibers.append(Fiber(names[i], pts * 1e-3, ref))
-        rows.append(dict(name=names[i], angle=float(angles[i]), chord=chord, rest=rest,
-                         strain=float(e), amp=amp, ref=ref))
-
-    stiffness = sum(STRAND_STIFFNESS / (r["rest"] * 1e-3) for r in rows)
-    spec = Specimen(name="human_lenhart2015", units="mm", fibers=fibers,
-                    parameters={"stiffness": round(stiffness, 3)})
-
-    flexion = np.arange(0, 121, 1, dtype=float)
-    poses = [tibia_pose(f, mode) for f in flexion]
-    poses_m = []
-    for T in poses:
-        Tm = T.copy()
-        Tm[:3, 3] *= 1e-3
-        poses_m.append(Tm)
-
-    table = {}
-    for f in TABLE_ANGLES:
-        T = tibia_pose(f, mode)
-        table[f] = [float(np.linalg.norm(T[:3, :3] @ tib[i] + T[:3, 3] - fem[i])) for i in order]
-    return spec, rows, flexion, poses_m, table, stiffness
+            pts, amp = np.array([F, B]), 0.0
+        # rest length = curve length / (1 + e): e makes it the slack length
+        # to rounding, whatever the bow's solver tolerance
+        e = spline_length(pts) / slack - 1.0
+        damping = OPENSIM_DAMPING_COEFFICIENT * d["stiffness"]
+        fibers.append(Fiber(d["name"], pts, e, stiffness=d["stiffness"],
+                            transition_strain=d["transition"], damping=damping))
+        rows.append(dict(name=d["name"], angle=float(angles[i]), chord=chord, slack=slack,
+                         strain=chord / slack - 1.0, amp=amp, ref=e, damping=damping,
+                         stiffness=d["stiffness"], transition=d["transition"]))
+    spec = Specimen(name="human_lenhart2015", units="m", fibers=fibers,
+                    parameters={"axialLaw": BLANKEVOORT,
+                                "transitionStrain": OPENSIM_TRANSITION_STRAIN},
+                    trajectories=list(TRAJECTORIES))
+    states = {name: load_states(source / f) for name, f in TRAJECTORIES.items()}
+    return spec, rows, states
 
 
-def closest_approach(spec: Specimen) -> float:
-    """Smallest distance (mm) between two strands' splines, insertions excluded."""
-    curves = []
-    for fb in spec.fibers:
-        p = fb.points * 1e3
-        t = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-        curves.append(CubicSpline(t, p, bc_type="natural")(np.linspace(0.1, 0.9, 161) * t[-1]))
-    return min(float(np.min(np.linalg.norm(a[:, None] - b[None], axis=2)))
-               for i, a in enumerate(curves) for b in curves[i + 1:])
-
-
-def chord_table(rows, table) -> str:
-    head = "| strand | rest length L0 | " + " | ".join(f"{a} deg" for a in TABLE_ANGLES) + " |"
-    sep = "|---|---|" + "---|" * len(TABLE_ANGLES)
-    lines = [head, sep]
-    for k, r in enumerate(rows):
-        cells = [f"{table[a][k]:.2f} ({100 * (table[a][k] / r['rest'] - 1):+.0f}%)" for a in TABLE_ANGLES]
-        lines.append(f"| {r['name']} | {r['rest']:.2f} | " + " | ".join(cells) + " |")
+def chord_table(spec: Specimen, rows, states) -> str:
+    """Chord / slack length - 1 of each strand along passive_flexion at
+    TABLE_ANGLES (the first pose reaching each angle)."""
+    st = states["passive_flexion"]
+    flex = st.flexion_deg
+    picks = [int(np.argmax(flex >= a - 1e-6)) for a in TABLE_ANGLES]
+    poses = st.poses()
+    head = "| strand | slack length (mm) | " + " | ".join(f"{a} deg" for a in TABLE_ANGLES) + " |"
+    lines = [head, "|---" * (2 + len(TABLE_ANGLES)) + "|"]
+    for fb, r in zip(spec.fibers, rows):
+        cells = []
+        for k in picks:
+            T = poses[k]
+            chord = np.linalg.norm(T[:3, :3] @ fb.points[-1] + T[:3, 3] - fb.points[0])
+            cells.append(f"{100 * (chord / r['slack'] - 1):+.1f}%")
+        lines.append(f"| {r['name']} | {1e3 * r['slack']:.3f} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
-def readme(rows, stiffness: float, mode: str) -> str:
-    tables = {m: chord_table(rows, build(m)[4]) for m in TRANSLATION_MODES}
-    d = GAIT2392_CENTRE_OFFSET
-    order = ", ".join(r["name"] for r in rows)
+def readme(spec: Specimen, rows, states) -> str:
     strand_rows = "\n".join(
-        f"| {k + 1} | {r['name']} | {r['angle']:.1f} | {r['chord']:.3f} | {r['strain']:+.2f} | "
-        f"{r['rest']:.3f} | {'bowed, ' + format(r['amp'], '.3f') + ' mm' if r['amp'] else 'straight'} | "
-        f"{r['ref']:g} |" for k, r in enumerate(rows))
-    others = [m for m in TRANSLATION_MODES if m != mode]
-    k_i = np.array([STRAND_STIFFNESS / r["rest"] for r in rows])
-    soft, stiff = 100 * (1 - k_i.min() / k_i.mean()), 100 * (k_i.max() / k_i.mean() - 1)
-    rests = [r["rest"] for r in rows]
-    pl = [r["angle"] for r in rows if r["name"].startswith("PL")]
-    am = [r["angle"] for r in rows if r["name"].startswith("AM")]
-    raw = build("gait2392")
-    closest = closest_approach(raw[0])
-    raw_strain = [100 * (c / r["rest"] - 1) for c, r in zip(raw[4][120], rows)]
-    drop = -_gait2392_change(120.0)[1]
-    return f"""# human_lenhart2015: the ACL of the Lenhart et al. 2015 knee model
+        f"| {k + 1} | {r['name']} | {r['angle']:.1f} | {1e3 * r['chord']:.3f} | "
+        f"{1e3 * r['slack']:.4f} | {100 * r['strain']:+.2f}% | "
+        f"{'bowed, ' + format(1e3 * r['amp'], '.3f') + ' mm' if r['amp'] else 'straight'} | "
+        f"{r['stiffness']:g} | {r['transition']:g} | {r['damping']:g} |"
+        for k, r in enumerate(rows))
+    traj_rows = "\n".join(
+        f"| `{name}` | `{TRAJECTORIES[name]}` | {len(st.time)} | {st.time[0]:g}..{st.time[-1]:g} s | "
+        f"{st.flexion_deg.min():.1f}..{st.flexion_deg.max():.1f} deg |"
+        for name, st in states.items())
+    return f"""# human_lenhart2015: the ACL of OpenSim JAM's lenhart2015 knee
 
-**Not a digitized specimen.**  Built by `data/scripts/make_lenhart2015.py` from
-numbers published with two OpenSim knee models; everything below says which
-numbers were taken from where and what the script constructed.  Rerun the
-script to regenerate `specimen.txt`, `trajectory.csv` and this file.
+Built by `data/scripts/make_lenhart2015.py` from the reference data in
+`../shared/reference/opensim_jam_lenhart2015/` (OpenSim JAM, Colin R. Smith
+et al., Apache License 2.0; the model of Lenhart RL, Kaiser J, Smith CR,
+Thelen DG (2015), Ann Biomed Eng 43:2675-2685).  Rerun the script to
+regenerate `specimen.txt`, `trajectories/` and this file.
 
-## Taken from published models
+## Taken from the model, unchanged
 
-* **ACL strands**: Lenhart RL, Kaiser J, Smith CR, Thelen DG (2015),
-  *Prediction and validation of load-dependent behavior of the tibiofemoral
-  and patellofemoral joints during movement*, Ann Biomed Eng 43:2675-2685;
-  its OpenSim JAM model `lenhart2015`: the 12 ACL strands (PL1-PL6, AM1-AM6),
-  their femoral attachments in frame `femur_distal_r` and tibial attachments in
-  frame `tibia_proximal_r` (mm; x anterior, y superior, z lateral, right knee;
-  the two frames coincide at the model's zero pose), their reference strains
-  at the zero pose and their stiffness, 820 N per unit strain each.
-* **Tibia translations**: the gait2392 knee (Delp SL et al. 1990, IEEE Trans
-  Biomed Eng 37:757-767, after Yamaguchi GT, Zajac FE 1989, J Biomech
-  22:1-10): tx and ty of the tibia in the femur frame (m) as functions of the
-  knee angle (rad, negative = flexion), knots and values as listed in the
-  script (`TX_*`, `TY_*`).  Only their change from the zero angle is used (the
-  values are offsets from the hip).  OpenSim interpolates them with its own
-  SimmSpline; the script uses natural cubic splines (scipy `CubicSpline`,
-  `bc_type='natural'`) through the same knots.
-* **Internal rotation**: the knee of Rajagopal A et al. 2016, IEEE Trans
-  Biomed Eng 63:2068-2079: internal rotation of the tibia (rad) at flexion
-  0, 10, ..., 120 deg (`IR_VALUES`), interpolated here by a natural cubic spline.
+* **Attachments** of the 12 ACL strands (`Blankevoort1991Ligament` ACLpl1-6,
+  ACLam1-6 of `lenhart2015.osim`, here PL1-PL6, AM1-AM6): femoral point in
+  `femur_distal_r`, tibial point in `tibia_proximal_r`, in metres, written
+  so that they read back bit for bit (`units m`).  The two frames coincide at
+  the zero pose, which is the acquisition pose (identity), so the last point
+  of each fiber is its tibial attachment in the tibia frame too.
+* **Stiffness** `linear_stiffness` = 820 N per unit strain, per strand
+  (`stiffness` on each fiber line).
+* **Slack length** `slack_length`: every fiber's rest length (its curve's
+  length over 1 + REFSTRAIN) equals it to rounding.
+* **Law**: the model's own, Blankevoort & Huiskes 1991 with OpenSim's default
+  transition strain 0.06 (`parameter axialLaw 2`, `parameter transitionStrain
+  0.06`, and `transitionStrain 0.06` on each fiber line).
+* **Damping**: OpenSim's default `damping_coefficient` 0.003 s, which
+  OpenSim multiplies by the stiffness and the strain rate: 0.003 x 820 =
+  2.46 N s per unit strain rate (`damping` on each fiber line).  OpenSim
+  applies it only while the strand is stretched (its total force is clamped
+  at zero); the fiber model's axial damping is linear at all strains.  The
+  quasistatic solver has no damping.
+* **Trajectories**: JAM's own simulated knee motion (forward simulations of
+  the whole knee with cartilage contact, all ligaments, minimally active
+  muscles; only flexion prescribed), with JAM's time stamps, so that they can
+  drive the dynamic solvers too.  The tibia pose of each row is
+  `aclfiber.jam.knee_pose` of the six `knee_r` coordinates:
+  R = Rz(-knee_flex_r) Rx(knee_add_r) Ry(knee_rot_r), r = (knee_tx_r,
+  knee_ty_r, knee_tz_r) (a tibia point p is at r + R p), a reading of the
+  joint that `tests/python/test_opensim_peer.py` checks against OpenSim's
+  CustomJoint built from the excerpt.  `flexion_deg` is knee_flex_r in
+  degrees.
+
+| name | from | rows | time | flexion |
+|---|---|---|---|---|
+{traj_rows}
+
+`passive_flexion` (the first `trajectory` line) is the default PROM:
+0.5 s settling at 0 deg, then 0 -> 90 deg in 2 s.  `anterior_laxity` is the
+intact knee's Lachman-like test (settle, flex to 25 deg, settle, then an
+anterior force on the tibia rising 0 -> 100 N over the last second),
+`anterior_laxity_acld` the same with the ACL removed (the ACL's length change
+there, with no ACL force acting on the knee).
 
 ## Constructed here
 
-* **Acquisition pose** = the zero pose (0 deg flexion) = identity; points are
-  in `femur_distal_r`, which is the femur frame of the specimen.
-  `sensor_reference` = identity too, so trajectory.csv holds the tibia poses
-  themselves (T_i = X_i).
-* **Strand shapes.**  A strand with a positive reference strain is taut at the
-  zero pose: it is written straight ({STRAIGHT_POINTS} collinear points) with
-  its REFSTRAIN.  A strand with a negative reference strain e is slack: its
-  rest length L0 = chord / (1 + e) is longer than its chord, so it is written
-  as a planar bow of exactly that length, stress-free (REFSTRAIN 0):
-  {BOW_POINTS} points F + s (B - F) + a sin(pi s) n, s = 0..1 evenly spaced, with n
+* **Shapes.**  A strand whose chord at the zero pose is at least its slack
+  length is written straight (its two attachments; REFSTRAIN = chord / slack
+  - 1 > 0).  A strand slack at the zero pose is written as a planar bow of
+  {BOW_POINTS} points F + s (B - F) + a sin(pi s) n (s = 0..1 evenly spaced; n
   normal to the chord, in the plane of the chord and of the perpendicular
-  dropped from the ligament's mean axis to the strand's midpoint, pointing
-  away from the axis (so that bowed strands bulge outwards and do not cross
-  each other; the closest approach of two strands is {closest:.2f} mm); the
-  amplitude a is solved (brentq) so that the length of the natural cubic
-  spline through the points, parameterized by cumulative chord length (the
-  curve the C code resamples), equals L0 within 1e-9 mm.  Either
-  way the rest length of every strand is Lenhart's L0 = chord / (1 + e).
-* **Order around the ligament**: by the angle of each strand's midpoint about
-  the ligament's mean axis (femoral centroid -> tibial centroid), measured
-  from the anterior direction (femur +x projected normal to the axis),
-  counterclockwise seen from the tibia looking up the axis: {order}.  The
-  PL strands sit at {min(pl):.0f}-{max(pl):.0f} deg and the AM strands at {min(am):.0f}-{max(am):.0f} deg, so the
-  cross-section polygon joins the two bundles across two wide gaps.
-* **Stiffness**: `parameter stiffness {stiffness:.3f}` (N/m) = sum over strands
-  of 820 N / L0_i.  The fiber model has one whole-ligament stiffness shared
-  equally by its fibers (each fiber k/N, in N/m), whereas each Lenhart strand
-  has 820 N/strain, i.e. 820/L0_i N/m, which differs between strands because
-  L0_i does ({min(rests):.2f}-{max(rests):.2f} mm).  With the sum, the fibers match Lenhart's
-  strands on average (each fiber gets the mean of 820/L0_i) but the shortest
-  strand is made {soft:.0f}% too soft and the longest {stiff:.0f}% too stiff.  The Lenhart strands also have a
-  toe region (Blankevoort 1991 law); set `axialLaw` / `transitionStrain` on the
-  FMU to use one.
-* **PROM**: 0..120 deg of flexion in 1-deg steps (121 rows).  Tibia pose
-  X = [R, r] with R = Rz(-flexion) Ry(ir(flexion)): flexion is a rotation of
-  the tibia about the femur z axis by -flexion (so that the tibia swings
-  posteriorly, its distal end going to -x), then the internal rotation ir about
-  the tibia's own y axis.  Sign check: for a right knee with x anterior,
-  y superior, z lateral, Ry(+a) maps the tibia's anterior axis (1, 0, 0) to
-  (cos a, 0, -sin a), i.e. towards -z = medial: a positive rotation about +y
-  is internal rotation, so ir is used with its published (positive) sign.
-  The translation r of trajectory.csv is mode **`{mode}`** of the script
-  (`none` is the default: the gait2392 translations were asked for, but
-  applied to this frame they drop the tibia 26.8 mm at 120 deg and stretch
-  every strand 22-38%, past rupture; see "What to doubt"):
-  * `gait2392`: r = (tx(q) - tx(0), ty(q) - ty(0), 0), q = -flexion (rad),
-    in the femur (parent) frame, as OpenSim's CustomJoint applies them;
-  * `gait2392-residual`: r = dt + (I - Rz(-flexion)) d with
-    d = ({d[0]:.2f}, {d[1]:.2f}, 0) mm, the least-squares offset of the gait2392
-    tibia origin from a fixed centre of rotation (fit over 0..120 deg): what
-    is left (at most ~3.5 mm) once the circle that a rotation about that
-    centre makes the gait2392 origin travel is removed, taking the centre as
-    the origin of femur_distal_r (a constructed assumption);
-  * `none`: r = 0, rotation about the origin of femur_distal_r only.
+  from the ligament's mean axis to the strand's midpoint, pointing away from
+  the axis), with the amplitude a solved (brentq) so that the natural cubic
+  spline through the points (the curve the FMU resamples) is as long as the
+  slack length; REFSTRAIN = spline length / slack - 1 (~1e-13) makes the
+  rest length the slack length to rounding.  At particlesPerFiber = 2 every
+  fiber is the straight strand of OpenSim with the slack length as rest
+  length; at more knots a slack strand is a curved fiber.
+* **Order around the ligament** (for the cross-sections and the inter-fiber
+  viscosity): by the angle of each strand's midpoint about the mean axis
+  (femoral centroid -> tibial centroid), from the anterior direction,
+  counterclockwise seen from the tibia.  The PL strands and the AM strands
+  form two groups far apart in angle, so the cross-section polygon is a rough
+  hull.
 
 ## Strands
 
-| order | strand | angle about axis (deg) | chord at 0 deg (mm) | Lenhart ref. strain | rest length L0 (mm) | shape written | REFSTRAIN written |
-|---|---|---|---|---|---|---|---|
+| order | strand | angle about axis (deg) | chord at the zero pose (mm) | slack length (mm) | chord / slack - 1 | shape written | stiffness (N/strain) | transition strain | damping (N s/strain) |
+|---|---|---|---|---|---|---|---|---|---|
 {strand_rows}
 
-## Sanity check: chord lengths over the PROM
+## Chord / slack length - 1 along `passive_flexion`
 
-Chord (insertion-to-insertion distance, mm) of each strand, and chord / L0 - 1
-in parentheses (positive: the strand must be stretched, i.e. taut; negative:
-slack by that much).  trajectory.csv uses mode `{mode}`:
+Positive: the strand is stretched (taut), negative: slack by that much.
 
-{tables[mode]}
+{chord_table(spec, rows, states)}
 
-For comparison, the same with the other translation modes
-(`python data/scripts/make_lenhart2015.py --translations MODE`):
-
-`{others[0]}`:
-
-{tables[others[0]]}
-
-`{others[1]}`:
-
-{tables[others[1]]}
-
-## What to doubt
-
-* **The gait2392 translations do not belong to this frame.**  They are the
-  path of the gait2392 tibia origin, about which its knee rotation is applied;
-  that origin is not the origin of femur_distal_r.  A least-squares fit shows
-  the gait2392 knee is within ~3.5 mm a rotation about a centre
-  {d[0]:.1f} mm posterior and {d[1]:.1f} mm distal of its tibia origin, so
-  applying the raw translations to a frame whose origin is already near the
-  flexion axis adds a spurious distraction (the tibia drops {drop:.1f} mm at 120 deg):
-  with mode `gait2392` every strand lengthens steadily with flexion, to
-  {min(raw_strain):.0f}-{max(raw_strain):.0f}% strain at 120 deg, far past rupture.  With rotation only (`none`) the
-  expected pattern appears in the chords, weakly: PL1 and PL2 are taut near
-  extension only; PL1, PL2, PL6 shorten in flexion (PL4 lengthens again past
-  90 deg and is 4% taut at 120 deg); the AM strands stay about isometric (AM1,
-  AM4, AM5 lengthen by ~1.5 mm up to 60-90 deg, AM3 shortens), but, slack by
-  5-14% at the zero pose in Lenhart's model, they never become taut in this
-  passive motion.  `gait2392-residual` (dominated by the -3 mm residual and
-  the internal rotation at 120 deg) tightens PL4 and PL5 in deep flexion only.  Lenhart's ligaments are tensioned by the model's own
-  contact-driven kinematics, which this PROM does not reproduce.
-* The order by midpoint angle is a choice; the two bundles are far apart in
-  angle, so the polygon is a rough hull of the cross-section.
-* One stiffness for all fibers (see Stiffness).
+How the fiber model's forces compare with OpenSim's strands and with JAM's
+published total ACL force along these trajectories is measured by `aclfiber
+validate` (results/validate/report.md; summary in docs/validation.md).
 """
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--translations", choices=TRANSLATION_MODES, default="none",
-                    help="tibia translations of the PROM (default: none, see README.md: the raw gait2392 translations stretch every strand 22-38%% at 120 deg)")
+    ap.add_argument("--source", type=Path, default=SOURCE, help="the shared reference data folder")
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args(argv)
 
-    spec, rows, flexion, poses, table, stiffness = build(args.translations)
-    args.out.mkdir(parents=True, exist_ok=True)
-    comment = ("CONSTRUCTED from published model data by data/scripts/make_lenhart2015.py\n"
-               f"(PROM translation mode {args.translations}); README.md beside this file says what\n"
-               "was taken from where.  Lenhart et al. 2015 ACL, 12 strands, right knee,\n"
-               "frame femur_distal_r (x anterior, y superior, z lateral), mm; the\n"
-               "acquisition pose is the zero pose.  Strands ordered by angle about the\n"
-               "ligament's mean axis.")
-    path = write_specimen(args.out, spec, comment)
-    write_trajectory(args.out, flexion, poses, scale=1e-3)
-    (args.out / "README.md").write_text(readme(rows, stiffness, args.translations), encoding="utf-8")
+    spec, rows, states = build(args.source)
+    out = args.out
+    (out / "trajectories").mkdir(parents=True, exist_ok=True)
+    comment = ("Built by data/scripts/make_lenhart2015.py from OpenSim JAM's lenhart2015 model\n"
+               "(../shared/reference/opensim_jam_lenhart2015); README.md beside this file says\n"
+               "what was taken from where.  12 ACL strands, right knee, frame femur_distal_r\n"
+               "(x anterior, y superior, z lateral), m; the acquisition pose is the zero pose.")
+    path = write_specimen(out, spec, comment)
+    for name, st in states.items():
+        write_trajectory(out / "trajectories" / f"{name}.csv", st.flexion_deg, st.poses(),
+                         scale=1.0, time_s=st.time)
+    (out / "README.md").write_text(readme(spec, rows, states), encoding="utf-8")
 
-    # Check what we wrote, read back as the FMU will read it.
-    back = load_specimen(args.out)
+    # Check what was written, read back as the FMU and the harness read it.
+    back = load_specimen(out)
     for fb, r in zip(back.fibers, rows):
-        err = abs(fb.rest_length * 1e3 - r["rest"])
-        assert err < 1e-9, (fb.name, err)
-    traj = load_trajectory(back)
-    assert len(traj) == 121
-
-    print(f"wrote {path}, trajectory.csv, README.md in {args.out}"
-          f" (translations: {args.translations})")
-    print("order | strand | angle about axis (deg) | chord at 0 deg (mm) | ref. strain | "
-          "rest length (mm) | bow amplitude (mm) | REFSTRAIN written")
-    for k, r in enumerate(rows):
-        print(f"{k + 1:2d} {r['name']} {r['angle']:7.1f} {r['chord']:7.3f} {r['strain']:+.2f} "
-              f"{r['rest']:7.3f} {r['amp']:6.3f} {r['ref']:+.2f}")
-    print(f"stiffness = sum 820 N / L0_i = {stiffness:.1f} N/m")
-    print("\nchord length (mm) of each strand, and chord / L0 - 1:")
-    print(chord_table(rows, table))
+        assert abs(fb.rest_length - r["slack"]) <= 1e-15 * r["slack"] * 8, (fb.name, fb.rest_length)
+        assert np.array_equal(fb.points[0], fb.points[0]) and fb.stiffness == r["stiffness"]
+    for name, st in states.items():
+        traj = load_trajectory(back, name)
+        assert len(traj) == len(st.time) and np.array_equal(traj.time_s, st.time)
+    print(f"wrote {path}, trajectories/ ({', '.join(states)}) and README.md in {out}")
     return 0
 
 

@@ -31,8 +31,11 @@ typedef enum { ACL_AXIAL_LINEAR = 1, ACL_AXIAL_BLANKEVOORT = 2 } AclAxialLaw;
  * ("The model") and in buildscripts/variables.py. */
 typedef struct {
     int particlesPerFiber;       /* M, knots per fiber, 2..2560 */
-    double stiffness;            /* N/m, whole ligament, all fibers straight and taut */
-    double damping;              /* N s/m, whole ligament, axial */
+    double stiffness;            /* N/m, whole ligament, all fibers straight and taut; for the
+                                  * fibers whose specimen line gives no stiffness */
+    double stiffnessScale;       /* 1, tunable: multiplies every fiber's axial stiffness */
+    double damping;              /* N s/m, whole ligament, axial; for the fibers whose specimen
+                                  * line gives no damping */
     double bendingStiffness;     /* N m^2, flexural rigidity EI of one fiber */
     double bendingDamping;       /* N m^2 s */
     double interFiberViscosity;  /* N s/m per pair of neighbouring fibers */
@@ -75,6 +78,7 @@ typedef struct {
     double *fiberLength;  /* m, curvilinear length */
     double *fiberChord;   /* m, insertion-to-insertion distance */
     double *fiberStrain;  /* 1, (length - rest length) / rest length */
+    double *fiberStiffness; /* N per unit strain: the fiber's EA, stiffnessScale included */
     double tibiaF[3];     /* N, force of the ligament on the tibia, femur frame */
     double tibiaM[3];     /* N m, its moment about the tibia frame origin, femur frame */
     double femurF[3];     /* N, force of the ligament on the femur, femur frame */
@@ -104,6 +108,11 @@ AclModel *acl_model_create(const AclSpecimen *s, const AclParams *p, const doubl
  * the dynamic solvers interpolate the pose over the step and need h > 0).
  * Returns 0 on success; on failure the state is left as before the call. */
 int acl_model_step(AclModel *m, const double pose[12], double h, char *err, size_t errLen);
+
+/* Sets the tunable stiffnessScale: every fiber's EA becomes scale times its
+ * specimen (or whole-ligament) value from the next step on.  Nonzero, with
+ * a message and nothing changed, if scale is outside its range. */
+int acl_model_set_stiffness_scale(AclModel *m, double scale, char *err, size_t errLen);
 
 const AclOutputs *acl_model_outputs(const AclModel *m);
 int acl_model_fiber_count(const AclModel *m);

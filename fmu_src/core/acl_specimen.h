@@ -11,6 +11,11 @@
 #define ACL_NAME_LEN 64
 #define ACL_MAX_FIBERS 64
 #define ACL_MAX_POINTS 100000 /* per fiber: bounds memory for hostile files */
+#define ACL_MAX_TRAJECTORIES 64 /* 'trajectory NAME' lines */
+/* Accepted ranges of the optional fiber properties. */
+#define ACL_MAX_FIBER_STIFFNESS 1e9 /* N per unit strain */
+#define ACL_MAX_FIBER_DAMPING 1e9   /* N s per unit strain rate */
+#define ACL_MAX_TRANSITION_STRAIN 0.5
 
 /* Plausible length (m) of a fiber: the polyline through its points, after the
  * unit conversion.  A file in the wrong unit (numbers in mm under 'units m',
@@ -25,7 +30,15 @@ typedef struct {
     double *points;     /* 3*nPoints, m, femur frame at the acquisition pose;
                            points[0..2] femoral insertion, last = tibial insertion */
     double refStrain;   /* rest length = digitized length / (1 + refStrain) */
+    /* Optional per-fiber properties of the 'fiber' line (data/README.md),
+     * each used only if its bit is in `given`; else the whole-ligament
+     * parameters apply (acl_model.h). */
+    unsigned given;          /* ACL_FIBER_* bits */
+    double stiffness;        /* N per unit strain (EA) */
+    double transitionStrain; /* 1, Blankevoort toe region */
+    double damping;          /* N s per unit strain rate */
 } AclFiberData;
+enum { ACL_FIBER_STIFFNESS = 1u, ACL_FIBER_TRANSITION_STRAIN = 2u, ACL_FIBER_DAMPING = 4u };
 
 typedef struct {
     char name[ACL_NAME_LEN];
@@ -33,6 +46,8 @@ typedef struct {
     AclFiberData *fibers;        /* ordered around the ligament */
     double acquisitionPose[12];  /* tibia frame -> femur frame when digitized:
                                     r[3] (m), then R row-major; default identity */
+    int nTrajectories;           /* 'trajectory' lines (names are for the Python
+                                    harness; the model does not use them) */
 } AclSpecimen;
 
 /* Parse specimen text.  fileName is used in messages only.  On failure

@@ -16,7 +16,19 @@ void acl_axial_eval(const AclAxial *c, double d, double *energy, double *f, doub
         return;
     }
     double k = c->lambda * c->d0, e = s / c->d0, et = c->et;
-    if (e <= 0.0) {
+    if (e < 0.0 && c->buckles) { /* shortening: the toe law mirrored (connectors.h) */
+        double a = -e;
+        if (a < et) {
+            *energy = c->d0 * k * a * a * a / (6.0 * et);
+            *f = -k * a * a / (2.0 * et);
+            *dfdd = c->lambda * a / et;
+        } else {
+            double q = a - 0.5 * et;
+            *energy = c->d0 * k * (et * et / 6.0 + 0.5 * q * q - et * et / 8.0);
+            *f = -k * q;
+            *dfdd = c->lambda;
+        }
+    } else if (e <= 0.0) {
         *energy = 0.0;
         *f = 0.0;
         *dfdd = 0.0;

@@ -11,6 +11,18 @@
  *                f = k e^2 / (2 et)       0 < e < et  (toe region)
  *                f = k (e - et/2)         e >= et  (linear)
  *                f is C1, so Newton converges quadratically through the toe.
+ *                A segment of a fiber of several segments (buckles = 1)
+ *                resists shortening with the same law mirrored,
+ *                f(e) = -f(-e) for e < 0 (C1, no kink in the stiffness at
+ *                e = 0): the slack of a bundle is taken up by the chain's
+ *                bending (the paper's curvilinear fiber), so a slack fiber
+ *                buckles and carries its buckling load (mN), as with the
+ *                linear law, instead of being a chain of segments that
+ *                shorten at no cost and whose shape bending alone holds
+ *                (a singular equilibrium Newton does not converge to).  A
+ *                single-segment fiber (particlesPerFiber 2) cannot buckle:
+ *                it carries nothing in compression, exactly OpenSim's
+ *                Blankevoort1991Ligament.
  *   Viscous part (dynamics only): f_v = mu * d_dot.
  *
  * Bending connector (the paper's TS) at an interior knot: phi is the angle
@@ -34,6 +46,7 @@ typedef struct {
     double lambda;     /* N/m */
     double d0;         /* m */
     double et;         /* transition strain, Blankevoort only */
+    int buckles;       /* Blankevoort: a shortened segment resists as the linear law (see above) */
 } AclAxial;
 
 /* Energy (J), tension f (N) and df/dd (N/m) at length d. */

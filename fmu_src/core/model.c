@@ -75,7 +75,9 @@ struct AclModel {
     int N, M;
     AclAxial *axial;      /* N*(M-1) */
     double *phi0, *kb, *mub; /* N*M, interior knots used */
-    double mu, etaLink, massKnot;
+    double *fiberEA;      /* N, N per unit strain, before stiffnessScale */
+    double *mu;           /* N, N s/m, axial damping of each segment of a fiber */
+    double etaLink, massKnot;
     double *tibiaLocal;   /* 3N, tibial insertions in the tibia frame */
     double pose[12];      /* pose of the current state */
 
@@ -117,6 +119,7 @@ void acl_params_default(AclParams *p)
 {
     p->particlesPerFiber = 20;
     p->stiffness = 75000.0; /* paper: 75 N/mm for the whole ligament */
+    p->stiffnessScale = 1.0;
     p->damping = 5.0;
     p->bendingStiffness = 1e-6;
     p->bendingDamping = 1e-8;
@@ -159,6 +162,7 @@ int acl_params_check(const AclParams *p, char *err, size_t n)
 {
     return check_int("particlesPerFiber", p->particlesPerFiber, 2, 2560, err, n) ||
            check_real("stiffness", p->stiffness, 0.0, 1e12, 1, err, n) ||
+           check_real("stiffnessScale", p->stiffnessScale, 0.0, 1e3, 1, err, n) ||
            check_real("damping", p->damping, 0.0, 1e9, 0, err, n) ||
            check_real("bendingStiffness", p->bendingStiffness, 0.0, 1e3, 0, err, n) ||
            check_real("bendingDamping", p->bendingDamping, 0.0, 1e3, 0, err, n) ||
@@ -203,6 +207,15 @@ static double rest_length(const AclModel *m, int f)
 }
 
 static size_t nState(const AclModel *m) { return 3 * (size_t)m->N * (size_t)m->M; }
+
+/* N/m: the ligament's axial stiffness with every fiber straight and taut
+ * (the fibers in parallel, each EA / L0). */
+static double ligament_stiffness(const AclModel *m)
+{
+    double k = 0.0;
+    for (int f = 0; f < m->N; f++) k += m->p.stiffnessScale * m->fiberEA[f] / rest_length(m, f);
+    return k;
+}
 
 /* Places the tibial insertions of state x at the given pose. */
 static void place_tibia(const AclModel *m, double *x, const double pose[12])
@@ -288,7 +301,7 @@ static double objective(AclModel *m, const double *x, int f0, int f1, double *gr
                     m->slack = 1;
                 }
             }
-            if (h > 0.0 && m->mu > 0.0) {
+            if (h > 0.0 && m->mu[f] > 0.0) {
                 double n0[3], dx[3], dx0[3];
                 v3_sub(xdf + 3 * (s + 1), xdf + 3 * s, n0);
                 double l0 = v3_norm(n0);
@@ -298,15 +311,15 @@ static double objective(AclModel *m, const double *x, int f0, int f1, double *gr
                     v3_sub(dx, x0f + 3 * (s + 1), dx);
                     v3_add(dx, x0f + 3 * s, dx0);
                     double q = v3_dot(n0, dx0);
-                    total += 0.5 * m->mu / h * q * q;
+                    total += 0.5 * m->mu[f] / h * q * q;
                     if (g)
                         for (int k = 0; k < 3; k++) {
-                            g[3 * (s + 1) + k] += m->mu / h * q * n0[k];
-                            g[3 * s + k] -= m->mu / h * q * n0[k];
+                            g[3 * (s + 1) + k] += m->mu[f] / h * q * n0[k];
+                            g[3 * s + k] -= m->mu[f] / h * q * n0[k];
                         }
                     if (hess) {
                         double S[9];
-                        outer3(n0, n0, m->mu / h, S);
+                        outer3(n0, n0, m->mu[f] / h, S);
                         add_pair(m, &m->bandRaw[f], s, s + 1, S);
                     }
                 }
@@ -955,7 +968,7 @@ static double forces(AclModel *m, const double *x, const double *v, double *F, d
         const size_t o = 3 * (size_t)f * (size_t)M;
         const double *xf = x + o, *vf = v + o;
         double *Ff = F + o;
-        for (int s = 0; s < M - 1 && m->mu > 0.0; s++) {
+        for (int s = 0; s < M - 1 && m->mu[f] > 0.0; s++) {
             double d[3], dv[3];
             v3_sub(xf + 3 * (s + 1), xf + 3 * s, d);
             double l = v3_norm(d);
@@ -964,10 +977,10 @@ static double forces(AclModel *m, const double *x, const double *v, double *F, d
             v3_sub(vf + 3 * (s + 1), vf + 3 * s, dv);
             double q = v3_dot(d, dv);
             for (int k = 0; k < 3; k++) {
-                Ff[3 * (s + 1) + k] -= m->mu * q * d[k];
-                Ff[3 * s + k] += m->mu * q * d[k];
+                Ff[3 * (s + 1) + k] -= m->mu[f] * q * d[k];
+                Ff[3 * s + k] += m->mu[f] * q * d[k];
             }
-            P += m->mu * q * q;
+            P += m->mu[f] * q * q;
         }
         for (int j = 1; j < M - 1; j++) {
             double mub = m->mub[f * M + j], W[27], w[3] = {0, 0, 0};
@@ -1012,12 +1025,13 @@ static double kinetic_energy(const AclModel *m, const double *v)
 
 /* The explicit solver's first step: maxStep, the communication step or the
  * stability limit of the stiffest oscillation, 2 / omega with omega^2 =
- * 4 lambda / massKnot (a knot between two segments of stiffness lambda, the
- * same for every segment), whichever is smallest.  The energy balance then
+ * 4 lambda / massKnot (a knot between two segments of the largest segment
+ * stiffness lambda), whichever is smallest.  The energy balance then
  * adjusts it. */
 static double first_explicit_step(const AclModel *m, double h)
 {
-    double dt = fmin(m->p.maxStep, h), lambda = m->axial[0].lambda;
+    double dt = fmin(m->p.maxStep, h), lambda = 0.0;
+    for (int k = 0; k < m->N * (m->M - 1); k++) lambda = fmax(lambda, m->axial[k].lambda);
     if (m->massKnot > 0.0) dt = fmin(dt, sqrt(m->massKnot / lambda));
     return dt;
 }
@@ -1029,7 +1043,8 @@ static double first_explicit_step(const AclModel *m, double h)
 static double explicit_step_bound(const AclModel *m)
 {
     double dt = first_explicit_step(m, INFINITY);
-    if (m->massKnot > 0.0 && m->mu > 0.0) dt = fmin(dt, m->massKnot / (2.0 * m->mu));
+    for (int f = 0; f < m->N; f++)
+        if (m->massKnot > 0.0 && m->mu[f] > 0.0) dt = fmin(dt, m->massKnot / (2.0 * m->mu[f]));
     if (m->massKnot > 0.0 && coupled(m)) dt = fmin(dt, m->massKnot / (2.0 * m->etaLink));
     return dt;
 }
@@ -1048,7 +1063,7 @@ static int explicit_path(AclModel *m, const double target[12], double h, char *e
 {
     const int N = m->N, M = m->M;
     const size_t n = nState(m);
-    const double eFloor = m->p.absTol * m->p.absTol * m->p.stiffness; /* J: a displacement absTol */
+    const double eFloor = m->p.absTol * m->p.absTol * ligament_stiffness(m); /* J: a displacement absTol */
     double from[12], pose[12], t = 0.0, dt = m->hNext > 0.0 ? m->hNext : first_explicit_step(m, h);
     double P0, U0 = forces(m, m->x, m->v, m->fStart, &P0), K0 = kinetic_energy(m, m->v);
     int rejects = 0;
@@ -1134,13 +1149,13 @@ static void knot_force(const AclModel *m, int f, int j, int dynamic, double F[3]
         if (s < 0 || s >= M - 1) continue;
         double fb[3], n[3], dv[3];
         acl_axial_connector(&m->axial[f * (M - 1) + s], x + 3 * s, x + 3 * (s + 1), fb, NULL);
-        if (dynamic && m->mu > 0.0) {
+        if (dynamic && m->mu[f] > 0.0) {
             v3_sub(x + 3 * (s + 1), x + 3 * s, n);
             double d = v3_norm(n);
             if (d > 0.0) {
                 v3_scale(n, 1.0 / d, n);
                 v3_sub(v + 3 * (s + 1), v + 3 * s, dv);
-                double fv = m->mu * v3_dot(n, dv);
+                double fv = m->mu[f] * v3_dot(n, dv);
                 for (int k = 0; k < 3; k++) fb[k] -= fv * n[k];
             }
         }
@@ -1198,7 +1213,7 @@ static void compute_outputs(AclModel *m)
         if (dynamic && d > 0.0) {
             double dv[3];
             v3_sub(v + 3 * (M - 1), v + 3 * (M - 2), dv);
-            t += m->mu * v3_dot(n, dv) / d;
+            t += m->mu[f] * v3_dot(n, dv) / d;
         }
         o->fiberForce[f] = t;
         o->fiberLength[f] = len;
@@ -1257,19 +1272,21 @@ static int allocate(AclModel *m)
 {
     const size_t N = (size_t)m->N, M = (size_t)m->M, n = 3 * N * M;
     m->axial = calloc(N * (M - 1), sizeof *m->axial);
-    m->phi0 = calloc(3 * N * M, sizeof(double));
+    m->phi0 = calloc(3 * N * M + 2 * N, sizeof(double));
     m->tibiaLocal = calloc(3 * N, sizeof(double));
     m->x = calloc(17 * n, sizeof(double));
     m->bandRaw = calloc(3 * N, sizeof(AclBand));
     size_t nb = 3 * (M > 2 ? M - 2 : 0), bandLen = nb * (BAND_KD + 1);
     m->bandStore = calloc(3 * N * bandLen + 1, sizeof(double));
-    m->outStore = calloc((4 + 3 * ACL_SHAPE_POINTS) * N, sizeof(double));
+    m->outStore = calloc((5 + 3 * ACL_SHAPE_POINTS) * N, sizeof(double));
     m->jacobian = calloc((size_t)ACL_JAC_ROWS(m->N) * 12, sizeof(double));
     if (!m->axial || !m->phi0 || !m->tibiaLocal || !m->x || !m->bandRaw || !m->bandStore ||
         !m->outStore || !m->jacobian)
         return 1;
     m->kb = m->phi0 + N * M;
     m->mub = m->phi0 + 2 * N * M;
+    m->fiberEA = m->phi0 + 3 * N * M;
+    m->mu = m->fiberEA + N;
     m->v = m->x + n;
     m->x0 = m->x + 2 * n;
     m->v0 = m->x + 3 * n;
@@ -1298,7 +1315,33 @@ static int allocate(AclModel *m)
     m->out.fiberLength = m->outStore + N;
     m->out.fiberChord = m->outStore + 2 * N;
     m->out.fiberStrain = m->outStore + 3 * N;
-    m->out.fiberShape = m->outStore + 4 * N;
+    m->out.fiberStiffness = m->outStore + 4 * N;
+    m->out.fiberShape = m->outStore + 5 * N;
+    return 0;
+}
+
+/* Segment stiffness lambda = stiffnessScale EA / d0 (N/m): a fiber of M-1
+ * equal segments in series has EA per unit strain.  Outputs fiberStiffness. */
+static void apply_stiffness_scale(AclModel *m)
+{
+    const int M = m->M;
+    for (int f = 0; f < m->N; f++) {
+        double ea = m->p.stiffnessScale * m->fiberEA[f];
+        for (int j = 0; j < M - 1; j++) m->axial[f * (M - 1) + j].lambda = ea / m->axial[f * (M - 1) + j].d0;
+        m->out.fiberStiffness[f] = ea;
+    }
+    m->jacobianValid = 0;
+}
+
+int acl_model_set_stiffness_scale(AclModel *m, double scale, char *err, size_t errLen)
+{
+    AclParams p = m->p;
+    p.stiffnessScale = scale;
+    if (acl_params_check(&p, err, errLen)) return 1;
+    if (m->p.stiffnessScale != scale) {
+        m->p.stiffnessScale = scale;
+        apply_stiffness_scale(m);
+    }
     return 0;
 }
 
@@ -1364,11 +1407,6 @@ static AclModel *construct(const AclSpecimen *s, const AclParams *p, const AclLo
         return NULL;
     }
     const int N = m->N, M = m->M;
-    /* The paper: k = 75*20/9 N/mm per element, i.e. the whole-ligament
-     * stiffness times the number of serial elements over the number of
-     * parallel fibers; M-1 segments in series per fiber here. */
-    double lambda = p->stiffness * (M - 1) / N;
-    m->mu = p->damping * (M - 1) / N;
     m->etaLink = M > 2 ? p->interFiberViscosity / (M - 2) : 0.0;
     m->massKnot = M > 2 ? p->mass / (N * (M - 2)) : 0.0;
     memcpy(m->pose, s->acquisitionPose, sizeof m->pose);
@@ -1381,21 +1419,34 @@ static AclModel *construct(const AclSpecimen *s, const AclParams *p, const AclLo
             acl_model_free(m);
             return NULL;
         }
+        /* The rest length is the digitized curve's over (1 + refStrain), at
+         * any resolution; the knots are equally spaced in arc length, so the
+         * segments share it equally. */
+        double rest = acl_spline_length(fd->points, fd->nPoints) / (1.0 + fd->refStrain);
+        double segRest = rest / (M - 1);
         for (int j = 0; j < M - 1; j++) {
             double d = v3_dist(xf + 3 * j, xf + 3 * (j + 1));
-            if (!(d > 0.0) || !isfinite(d)) {
+            if (!(d > 0.0) || !isfinite(d) || !(segRest > 0.0) || !isfinite(segRest)) {
                 snprintf(err, errLen, "fiber %d (%s): resampled knots %d and %d coincide", f + 1, fd->name, j + 1, j + 2);
                 acl_model_free(m);
                 return NULL;
             }
+        }
+        /* Per-fiber properties of the specimen take precedence; else the
+         * paper's whole-ligament values, shared equally by the fibers in
+         * N/m: a fiber of rest length L0 has stiffness/N N/m, i.e.
+         * stiffness L0 / N per unit strain (and the same for damping). */
+        m->fiberEA[f] = fd->given & ACL_FIBER_STIFFNESS ? fd->stiffness : p->stiffness * rest / N;
+        m->mu[f] = (fd->given & ACL_FIBER_DAMPING ? fd->damping : p->damping * rest / N) / segRest;
+        for (int j = 0; j < M - 1; j++) {
             AclAxial *ax = &m->axial[f * (M - 1) + j];
             ax->law = p->axialLaw;
-            ax->lambda = lambda;
-            ax->d0 = d / (1.0 + fd->refStrain);
-            ax->et = p->transitionStrain;
+            ax->buckles = M > 2;
+            ax->d0 = segRest;
+            ax->et = fd->given & ACL_FIBER_TRANSITION_STRAIN ? fd->transitionStrain : p->transitionStrain;
         }
         for (int j = 1; j < M - 1; j++) {
-            double lbar = 0.5 * (m->axial[f * (M - 1) + j - 1].d0 + m->axial[f * (M - 1) + j].d0);
+            double lbar = segRest;
             /* A straight digitized fiber resamples to angles of ~1e-16 rad;
              * taken as exactly straight, since the bending law has structure
              * on the scale of phi0 (connectors.h) that rounding should not set. */
@@ -1406,6 +1457,7 @@ static AclModel *construct(const AclSpecimen *s, const AclParams *p, const AclLo
         }
         acl_pose_apply_inverse(s->acquisitionPose, xf + 3 * (M - 1), m->tibiaLocal + 3 * f);
     }
+    apply_stiffness_scale(m);
     return m;
 }
 
@@ -1701,7 +1753,7 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
 /* ------------------------------------------------------------------ */
 /* State: save and restore (acl_model.h; the byte codec is state.h)
  *
- * Model state, format version 2.  Little-endian, written field by field
+ * Model state, format version 3.  Little-endian, written field by field
  * (never a struct), no padding, no pointers:
  *
  *   u32  tag 0x4D4C4341 (the bytes "ACLM")
@@ -1709,17 +1761,18 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
  *   u32  N, fibers (1..ACL_MAX_FIBERS)
  *   u32  M, knots per fiber (2..2560, = particlesPerFiber)
  *   the parameters in effect, in AclParams order:
- *        i32 particlesPerFiber, f64 stiffness, f64 damping,
+ *        i32 particlesPerFiber, f64 stiffness, f64 stiffnessScale, f64 damping,
  *        f64 bendingStiffness, f64 bendingDamping, f64 interFiberViscosity,
  *        f64 mass, i32 solver, f64 tolerance, f64 maxStep,
  *        i32 geometryOutputs, i32 axialLaw, f64 transitionStrain,
  *        i32 maxIterations, f64 relTol, f64 absTol
  *   u64  fingerprint of the constants built from the specimen and the
- *        parameters (FNV-1a 64 of N, M, every axial connector's law, lambda,
- *        d0, et, the rest angles, bending stiffness and damping per knot, the
- *        tibial insertions in the tibia frame, mu, eta, knot mass, encoded as
- *        here): a state fits only a model built from the same specimen data
- *        with the same parameters
+ *        parameters (FNV-1a 64 of N, M, every axial connector's law, d0,
+ *        et, the rest angles, bending stiffness and damping per knot, each
+ *        fiber's EA before stiffnessScale and axial damping, the tibial
+ *        insertions in the tibia frame, eta, knot mass, encoded as here): a
+ *        state fits only a model built from the same specimen data with the
+ *        same parameters but the tunable stiffnessScale, which it sets
  *   f64  pose[12] of the current state (r, then R row-major)
  *   u32  hasPrev (0 or 1): the quasistatic secant predictor has a history
  *   i32  iterations of the last step (>= 0)
@@ -1742,7 +1795,7 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen)
  * the same bits in the same binary. */
 
 #define ACL_MODEL_STATE_TAG UINT32_C(0x4D4C4341)
-#define ACL_MODEL_STATE_VERSION 2u
+#define ACL_MODEL_STATE_VERSION 3u
 
 static uint64_t fingerprint(const AclModel *m)
 {
@@ -1751,15 +1804,13 @@ static uint64_t fingerprint(const AclModel *m)
     acl_sw_init(&w, NULL, 0);
     acl_sw_u32(&w, (uint32_t)m->N);
     acl_sw_u32(&w, (uint32_t)m->M);
-    for (size_t k = 0; k < N * (M - 1); k++) {
+    for (size_t k = 0; k < N * (M - 1); k++) { /* lambda follows the tunable stiffnessScale */
         acl_sw_i32(&w, m->axial[k].law);
-        acl_sw_f64(&w, m->axial[k].lambda);
         acl_sw_f64(&w, m->axial[k].d0);
         acl_sw_f64(&w, m->axial[k].et);
     }
-    acl_sw_f64s(&w, m->phi0, 3 * N * M); /* phi0, kb, mub */
+    acl_sw_f64s(&w, m->phi0, 3 * N * M + 2 * N); /* phi0, kb, mub, fiberEA, mu */
     acl_sw_f64s(&w, m->tibiaLocal, 3 * N);
-    acl_sw_f64(&w, m->mu);
     acl_sw_f64(&w, m->etaLink);
     acl_sw_f64(&w, m->massKnot);
     return w.hash;
@@ -1935,7 +1986,7 @@ static int params_differ(const AclParams *a, const AclParams *b, char *err, size
         return 1;                                                                                      \
     }
     INT_FIELD(particlesPerFiber)
-    REAL_FIELD(stiffness)
+    REAL_FIELD(stiffness) /* not stiffnessScale: tunable, the state's is adopted */
     REAL_FIELD(damping)
     REAL_FIELD(bendingStiffness)
     REAL_FIELD(bendingDamping)
@@ -1996,6 +2047,10 @@ int acl_model_state_read(AclModel *m, const unsigned char *buf, size_t size, cha
     m->grown = sc.grown;
     m->h = 0.0;
     m->jacobianValid = 0;
+    if (m->p.stiffnessScale != h.p.stiffnessScale) {
+        m->p.stiffnessScale = h.p.stiffnessScale;
+        apply_stiffness_scale(m);
+    }
     compute_outputs(m);
     return 0;
 }

@@ -5,6 +5,7 @@ void acl_state_write_params(AclStateWriter *w, const AclParams *p)
 {
     acl_sw_i32(w, p->particlesPerFiber);
     acl_sw_f64(w, p->stiffness);
+    acl_sw_f64(w, p->stiffnessScale);
     acl_sw_f64(w, p->damping);
     acl_sw_f64(w, p->bendingStiffness);
     acl_sw_f64(w, p->bendingDamping);
@@ -32,6 +33,7 @@ int acl_state_read_params(AclStateReader *r, AclParams *p)
 {
     read_int(r, &p->particlesPerFiber, "parameter particlesPerFiber");
     acl_sr_f64(r, &p->stiffness, "parameter stiffness");
+    acl_sr_f64(r, &p->stiffnessScale, "parameter stiffnessScale");
     acl_sr_f64(r, &p->damping, "parameter damping");
     acl_sr_f64(r, &p->bendingStiffness, "parameter bendingStiffness");
     acl_sr_f64(r, &p->bendingDamping, "parameter bendingDamping");

@@ -9,7 +9,7 @@
 /* The model parameters, every AclParams field in its order: i32 for the
  * int fields, f64 for the double ones (ACL_STATE_PARAMS_BYTES in all).  The
  * reader does not check their ranges (acl_params_check does). */
-#define ACL_STATE_PARAMS_BYTES (5 * 4 + 11 * 8)
+#define ACL_STATE_PARAMS_BYTES (5 * 4 + 12 * 8)
 void acl_state_write_params(AclStateWriter *w, const AclParams *p);
 int acl_state_read_params(AclStateReader *r, AclParams *p);
 

@@ -50,6 +50,9 @@ typedef struct {
     const char *paramName[MAX_PARAMETERS];
     size_t paramLen[MAX_PARAMETERS];
 
+    const char *trajName[ACL_MAX_TRAJECTORIES];
+    size_t trajLen[ACL_MAX_TRAJECTORIES];
+
     AclSpecimen spec;   /* being built; spec.nFibers = blocks started */
     int nDeclared;      /* from 'fibers'; spec.fibers has this many entries */
     int nPointsRead;    /* in the current fiber */
@@ -262,7 +265,7 @@ static int get_pose(Parser *P, double pose[12])
 static int is_header_keyword(const Parser *P)
 {
     return tokis(P, 0, "name") || tokis(P, 0, "units") || tokis(P, 0, "acquisition_pose") ||
-           tokis(P, 0, "sensor_reference") || tokis(P, 0, "parameter");
+           tokis(P, 0, "sensor_reference") || tokis(P, 0, "parameter") || tokis(P, 0, "trajectory");
 }
 
 static int is_keyword(const Parser *P)
@@ -333,6 +336,24 @@ static int header_line(Parser *P)
         P->nParams++;
         return 0;
     }
+    if (tokis(P, 0, "trajectory")) {
+        int i;
+        int n = P->spec.nTrajectories;
+        if (expect_tokens(P, 2, "the trajectory name"))
+            return 1;
+        if (!valid_name(P->tok[1], P->tlen[1]))
+            return fail(P, P->line, "trajectory name '%s': 1 to 63 characters from A-Z a-z 0-9 _ . - expected",
+                        showtok(P, 1));
+        for (i = 0; i < n; i++)
+            if (P->trajLen[i] == P->tlen[1] && memcmp(P->trajName[i], P->tok[1], P->tlen[1]) == 0)
+                return fail(P, P->line, "duplicated trajectory '%s'", showtok(P, 1));
+        if (n >= ACL_MAX_TRAJECTORIES)
+            return fail(P, P->line, "more than %d trajectories", ACL_MAX_TRAJECTORIES);
+        P->trajName[n] = P->tok[1];
+        P->trajLen[n] = P->tlen[1];
+        P->spec.nTrajectories = n + 1;
+        return 0;
+    }
     if (tokis(P, 0, "fibers")) {
         long n;
         int k;
@@ -366,16 +387,57 @@ static int header_line(Parser *P)
     return fail(P, P->line, "unknown keyword '%s'", showtok(P, 0));
 }
 
+/* The optional KEY VALUE pairs after a fiber's REFSTRAIN, in any order, each
+ * at most once, into f's properties and its `given` bits. */
+#define N_FIBER_PROPERTIES 3
+static int fiber_properties(Parser *P, AclFiberData *f)
+{
+    static const unsigned bit[N_FIBER_PROPERTIES] = {ACL_FIBER_STIFFNESS, ACL_FIBER_TRANSITION_STRAIN,
+                                                      ACL_FIBER_DAMPING};
+    double *value[N_FIBER_PROPERTIES];
+    static const char *const key[N_FIBER_PROPERTIES] = {"stiffness", "transitionStrain", "damping"};
+    static const char *const range[N_FIBER_PROPERTIES] = {"(0, 1e9]", "(0, 0.5]", "[0, 1e9]"};
+    const double lo[N_FIBER_PROPERTIES] = {0.0, 0.0, 0.0};
+    const double hi[N_FIBER_PROPERTIES] = {ACL_MAX_FIBER_STIFFNESS, ACL_MAX_TRANSITION_STRAIN,
+                                           ACL_MAX_FIBER_DAMPING};
+    const int loOpen[N_FIBER_PROPERTIES] = {1, 1, 0};
+    int t, k;
+    value[0] = &f->stiffness;
+    value[1] = &f->transitionStrain;
+    value[2] = &f->damping;
+    f->given = 0;
+    for (t = 4; t < P->ntok; t += 2) {
+        double v;
+        for (k = 0; k < N_FIBER_PROPERTIES && !tokis(P, t, key[k]); k++)
+            ;
+        if (k == N_FIBER_PROPERTIES)
+            return fail(P, P->line, "fiber %.*s: unknown property '%s' (stiffness, transitionStrain or damping)",
+                        (int)P->tlen[1], P->tok[1], showtok(P, t));
+        if (f->given & bit[k])
+            return fail(P, P->line, "fiber %.*s: duplicated property '%s'", (int)P->tlen[1], P->tok[1], key[k]);
+        if (get_number(P, t + 1, key[k], &v))
+            return 1;
+        if (!((loOpen[k] ? v > lo[k] : v >= lo[k]) && v <= hi[k]))
+            return fail(P, P->line, "fiber %.*s: %s %s is outside %s", (int)P->tlen[1], P->tok[1], key[k],
+                        showtok(P, t + 1), range[k]);
+        *value[k] = v;
+        f->given |= bit[k];
+    }
+    return 0;
+}
+
 static int fiber_line(Parser *P)
 {
     AclFiberData *f;
     long np;
     double e;
+    AclFiberData props;
     int i;
     if (P->spec.nFibers >= P->nDeclared)
         return fail(P, P->line, "more fibers than declared (%d)", P->nDeclared);
-    if (expect_tokens(P, 4, "NAME NPOINTS REFSTRAIN"))
-        return 1;
+    if (P->ntok < 4 || P->ntok > 4 + 2 * N_FIBER_PROPERTIES || P->ntok % 2 != 0)
+        return fail(P, P->line, "'fiber' takes NAME NPOINTS REFSTRAIN and optional KEY VALUE pairs "
+                    "(stiffness, transitionStrain, damping), got %d values", P->ntok - 1);
     if (!valid_name(P->tok[1], P->tlen[1]))
         return fail(P, P->line, "fiber name '%s': 1 to 63 characters from A-Z a-z 0-9 _ . - expected",
                     showtok(P, 1));
@@ -389,6 +451,8 @@ static int fiber_line(Parser *P)
         return 1;
     if (!(e > -0.9 && e < 1.0))
         return fail(P, P->line, "reference strain %s: must be > -0.9 and < 1", showtok(P, 3));
+    if (fiber_properties(P, &props))
+        return 1;
     f = &P->spec.fibers[P->spec.nFibers];
     f->points = (double *)malloc(3 * (size_t)np * sizeof(double));
     if (f->points == NULL)
@@ -398,6 +462,10 @@ static int fiber_line(Parser *P)
     f->name[P->tlen[1]] = '\0';
     f->nPoints = (int)np;
     f->refStrain = e;
+    f->given = props.given;
+    f->stiffness = props.stiffness;
+    f->transitionStrain = props.transitionStrain;
+    f->damping = props.damping;
     P->nPointsRead = 0;
     P->fiberLine = P->line;
     P->length = 0.0;

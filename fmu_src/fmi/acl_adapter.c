@@ -206,7 +206,15 @@ int fmu_model_step(FmuModel *m, double t, double h, char *err, size_t errLen) {
         snprintf(err, errLen, "no model");
         return 1;
     }
-    return acl_model_step(m->model, m->pose, h, err, errLen);
+    /* the tunable stiffnessScale takes effect with the step, like an input */
+    double scale = acl_model_params(m->model)->stiffnessScale;
+    if (acl_model_set_stiffness_scale(m->model, m->params.stiffnessScale, err, errLen)) return 1;
+    if (acl_model_step(m->model, m->pose, h, err, errLen)) {
+        char unused[8]; /* the scale the model had was valid */
+        acl_model_set_stiffness_scale(m->model, scale, unused, sizeof unused);
+        return 1;
+    }
+    return 0;
 }
 
 /* ------------------------------------------------------------------------ */
@@ -329,13 +337,17 @@ typedef struct {
     size_t modelSize;
 } Section;
 
+/* The parameters as set equal those of the model but for the tunable
+ * stiffnessScale, which may have been set since the last step. */
 static int same_params(const AclParams *a, const AclParams *b) {
     unsigned char ba[ACL_STATE_PARAMS_BYTES], bb[ACL_STATE_PARAMS_BYTES];
     AclStateWriter wa, wb;
+    AclParams bt = *b;
+    bt.stiffnessScale = a->stiffnessScale;
     acl_sw_init(&wa, ba, sizeof ba);
     acl_sw_init(&wb, bb, sizeof bb);
     acl_state_write_params(&wa, a);
-    acl_state_write_params(&wb, b);
+    acl_state_write_params(&wb, &bt);
     return !acl_sw_overflow(&wa) && !acl_sw_overflow(&wb) && memcmp(ba, bb, sizeof ba) == 0;
 }
 

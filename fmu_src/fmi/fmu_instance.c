@@ -627,11 +627,13 @@ static FmuStatus set_pass(FmuInstance *in, const char *fn, const unsigned int vr
                     v->causality == FMU_CAUSALITY_OUTPUT ? "output" : "independent variable");
             return FMU_ERROR;
         }
-        if (v->causality == FMU_CAUSALITY_PARAMETER && !(in->state & ST_SET_PARAMETER)) {
+        if (v->causality == FMU_CAUSALITY_PARAMETER && !(in->state & ST_SET_PARAMETER) &&
+            !(v->tunable && in->state == ST_STEP)) {
             fmu_log(in, FMU_ERROR,
-                    "%s: '%s' is a fixed parameter: it can only be set before the end of "
-                    "initialization, not in state '%s'",
-                    fn, v->name, state_name(in->state));
+                    "%s: '%s' is a %s parameter: it can only be set before the end of "
+                    "initialization%s, not in state '%s'",
+                    fn, v->name, v->tunable ? "tunable" : "fixed", v->tunable ? " or in step mode" : "",
+                    state_name(in->state));
             return FMU_ERROR;
         }
         for (e = first_element(in, first); e < end_element(in, v, first); e++, k++) {

@@ -32,6 +32,7 @@ typedef struct {
     FmuVarType type;        /* Real: double; Integer, Boolean, Enumeration: int */
     int location;           /* adapter-defined: where the value lives */
     size_t offset;          /* adapter-defined: byte offset or index there */
+    int tunable;            /* a parameter settable in step mode, taking effect at the next step */
 } FmuVariable;
 
 /* Element e (0-based) of variable v. */

@@ -54,6 +54,11 @@ class Fiber:
     name: str
     points: np.ndarray        # (n, 3), m, femur frame at the acquisition pose
     ref_strain: float = 0.0   # strain of the digitized shape
+    # Optional properties of the 'fiber' line; None: the FMU's whole-ligament
+    # parameters apply (data/README.md, "Per-fiber properties").
+    stiffness: Optional[float] = None          # N per unit strain (EA)
+    transition_strain: Optional[float] = None  # 1, Blankevoort toe region
+    damping: Optional[float] = None            # N s per unit strain rate
 
     @property
     def digitized_length(self) -> float:
@@ -78,6 +83,7 @@ class Specimen:
     acquisition_pose: np.ndarray = field(default_factory=_identity)  # 4x4, m
     sensor_reference: np.ndarray = field(default_factory=_identity)  # 4x4, m
     parameters: Dict[str, float] = field(default_factory=dict)       # SI
+    trajectories: List[str] = field(default_factory=list)  # names; the first is the default
     path: Optional[Path] = None                 # the specimen.txt read
 
     @property
@@ -98,7 +104,16 @@ _COUNT = re.compile(r"[0-9]+\Z")
 _NAME = re.compile(r"[A-Za-z0-9_.-]{1,63}\Z")          # specimen and fiber names
 _IDENTIFIER = re.compile(r"[A-Za-z_][A-Za-z0-9_]{0,62}\Z")  # parameter names
 _SEPARATORS = re.compile(rb"[ \t]+")                  # tokens: split on spaces and tabs
-_HEADER_KEYWORDS = ("name", "units", "acquisition_pose", "sensor_reference", "parameter")
+_HEADER_KEYWORDS = ("name", "units", "acquisition_pose", "sensor_reference", "parameter",
+                    "trajectory")
+# Optional 'fiber' line properties: key -> (attribute, low, high, low excluded).
+FIBER_PROPERTIES = {
+    "stiffness": ("stiffness", 0.0, 1e9, True),
+    "transitionStrain": ("transition_strain", 0.0, 0.5, True),
+    "damping": ("damping", 0.0, 1e9, False),
+}
+_RANGE_TEXT = {"stiffness": "(0, 1e9]", "transitionStrain": "(0, 0.5]", "damping": "[0, 1e9]"}
+MAX_TRAJECTORIES = 64
 _KEYWORDS = _HEADER_KEYWORDS + (MAGIC, "fibers", "fiber", "end")
 _POSE_FIELDS = ("x", "y", "z", "R11", "R12", "R13", "R21", "R22", "R23", "R31", "R32", "R33")
 
@@ -151,6 +166,7 @@ class _Parser:
         self.scale = 1.0
         self.poses: Dict[str, List[float]] = {}
         self.parameters: Dict[str, float] = {}
+        self.trajectories: List[str] = []
         self.n_declared = 0
         self.fibers: List[Fiber] = []
         self.points: List[List[float]] = []   # of the fiber being read
@@ -246,6 +262,16 @@ class _Parser:
             if len(self.parameters) >= MAX_PARAMETERS:
                 raise self.fail(f"more than {MAX_PARAMETERS} parameters")
             self.parameters[toks[1]] = self.number(toks[2], "parameter value")
+        elif key == "trajectory":
+            self.expect(toks, 2, "the trajectory name")
+            if not _NAME.match(toks[1]):
+                raise self.fail(f"trajectory name '{_shown(toks[1])}': 1 to {MAX_NAME} characters "
+                                "from A-Z a-z 0-9 _ . - expected")
+            if toks[1] in self.trajectories:
+                raise self.fail(f"duplicated trajectory '{toks[1]}'")
+            if len(self.trajectories) >= MAX_TRAJECTORIES:
+                raise self.fail(f"more than {MAX_TRAJECTORIES} trajectories")
+            self.trajectories.append(toks[1])
         elif key == "fibers":
             self.expect(toks, 2, "the number of fibers")
             if self.name is None:
@@ -288,7 +314,10 @@ class _Parser:
     def fiber(self, toks: List[str]) -> None:
         if len(self.fibers) >= self.n_declared:
             raise self.fail(f"more fibers than declared ({self.n_declared})")
-        self.expect(toks, 4, "NAME NPOINTS REFSTRAIN")
+        n = len(toks)
+        if n < 4 or n > 4 + 2 * len(FIBER_PROPERTIES) or n % 2:
+            raise self.fail("'fiber' takes NAME NPOINTS REFSTRAIN and optional KEY VALUE pairs "
+                            f"(stiffness, transitionStrain, damping), got {n - 1} values")
         name = toks[1]
         if not _NAME.match(name):
             raise self.fail(f"fiber name '{_shown(name)}': 1 to {MAX_NAME} characters "
@@ -299,7 +328,19 @@ class _Parser:
         e = self.number(toks[3], "reference strain")
         if not (e > -0.9 and e < 1.0):
             raise self.fail(f"reference strain {_shown(toks[3])}: must be > -0.9 and < 1")
-        self.fibers.append(Fiber(name, np.empty((0, 3)), e))
+        props: Dict[str, float] = {}
+        for key, value in zip(toks[4::2], toks[5::2]):
+            if key not in FIBER_PROPERTIES:
+                raise self.fail(f"fiber {name}: unknown property '{_shown(key)}' "
+                                "(stiffness, transitionStrain or damping)")
+            attr, lo, hi, lo_open = FIBER_PROPERTIES[key]
+            if attr in props:
+                raise self.fail(f"fiber {name}: duplicated property '{key}'")
+            v = self.number(value, key)
+            if not ((v > lo if lo_open else v >= lo) and v <= hi):
+                raise self.fail(f"fiber {name}: {key} {_shown(value)} is outside {_RANGE_TEXT[key]}")
+            props[attr] = v
+        self.fibers.append(Fiber(name, np.empty((0, 3)), e, **props))
         self.points = []
         self.fiber_line = self.line
         self.length = 0.0
@@ -355,7 +396,7 @@ class _Parser:
         return Specimen(name=self.name, units=self.units, fibers=self.fibers,
                         acquisition_pose=poses["acquisition_pose"],
                         sensor_reference=poses["sensor_reference"],
-                        parameters=self.parameters)
+                        parameters=self.parameters, trajectories=self.trajectories)
 
 
 def _encoded(text: str, filename: str) -> bytes:
@@ -435,15 +476,16 @@ def load_specimen(folder_or_file: PathLike) -> Specimen:
 
 def _num(v: float, lo: float = -math.inf, hi: float = math.inf) -> str:
     """v with 15 significant digits (short, and the same text when what was
-    read is written again), or exactly when those would not read back finite
-    and strictly inside (lo, hi): 1.7976931348623157e308 would become
-    1.79769313486232e+308, which overflows, a strain 0.9999999999999999 1."""
+    read is written again) where they read back as v, else exactly (repr):
+    so a file reproduces its numbers bit for bit, 1.7976931348623157e308
+    does not become 1.79769313486232e+308 (which overflows), nor a strain
+    0.9999999999999999 1 (outside (lo, hi))."""
     v = float(v)
     text = f"{v:.15g}"
     if text == "-0":
         return "0"
     back = float(text)
-    return text if math.isfinite(back) and lo < back < hi else repr(v)
+    return text if back == v and lo < back < hi else repr(v)
 
 
 def format_specimen(spec: Specimen, comment: str = "") -> str:
@@ -463,10 +505,14 @@ def format_specimen(spec: Specimen, comment: str = "") -> str:
             out.append(key + " " + " ".join(_num(v) for v in vals))
     for pname, value in spec.parameters.items():
         out.append(f"parameter {pname} {_num(value)}")
+    out += [f"trajectory {name}" for name in spec.trajectories]
     out.append(f"fibers {len(spec.fibers)}")
     for fb in spec.fibers:
         pts = np.asarray(fb.points, dtype=float)
-        out.append(f"fiber {fb.name} {len(pts)} {_num(fb.ref_strain, -0.9, 1.0)}")
+        props = "".join(f" {key} {_num(getattr(fb, attr))}"
+                        for key, (attr, *_) in FIBER_PROPERTIES.items()
+                        if getattr(fb, attr) is not None)
+        out.append(f"fiber {fb.name} {len(pts)} {_num(fb.ref_strain, -0.9, 1.0)}{props}")
         out += [" ".join(_num(c * k) for c in p) for p in pts]
     out.append("end")
     return "\n".join(out) + "\n"

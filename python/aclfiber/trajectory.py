@@ -27,13 +27,16 @@ from .specimen import (MAX_LINE, Specimen, SpecimenError, _rotation_problem, rea
 
 __all__ = [
     "TrajectoryError", "Trajectory", "load_trajectory", "parse_trajectory",
-    "write_trajectory", "HEADER", "TRAJECTORY_FILE",
+    "write_trajectory", "trajectory_path", "HEADER", "HEADER_TIMED", "TRAJECTORY_FILE",
+    "TRAJECTORY_DIR",
     "pose", "pose_to_vector", "vector_to_pose", "invert_pose",
     "rot_x", "rot_y", "rot_z", "is_rotation", "orthonormality_error",
 ]
 
-TRAJECTORY_FILE = "trajectory.csv"
+TRAJECTORY_FILE = "trajectory.csv"   # the trajectory of a specimen without 'trajectory' lines
+TRAJECTORY_DIR = "trajectories"      # trajectories/NAME.csv of the 'trajectory NAME' lines
 HEADER = "flexion_deg,x,y,z,R11,R12,R13,R21,R22,R23,R31,R32,R33"
+HEADER_TIMED = "time," + HEADER      # with the time (s) of each sample first
 _REAL = re.compile(r"[ \t]*[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?[ \t]*\Z")
 
 
@@ -99,6 +102,8 @@ class Trajectory:
     tibia_poses: np.ndarray       # (n, 4, 4): X_i, tibia frame -> femur frame, m
     sensor_poses: np.ndarray      # (n, 4, 4): T_i as recorded, translation in m
     path: Optional[Path] = None
+    time_s: Optional[np.ndarray] = None  # (n,) s, strictly increasing; None: not recorded
+    name: str = "trajectory"
 
     def __len__(self) -> int:
         return len(self.flexion_deg)
@@ -109,7 +114,8 @@ class Trajectory:
 
 
 def parse_trajectory(data: Union[bytes, str], scale: float, filename: str = "<trajectory>"):
-    """(flexion_deg (n,), sensor poses T_i (n, 4, 4) with translations in m).
+    """(flexion_deg (n,), sensor poses T_i (n, 4, 4) with translations in m,
+    times (n,) in s or None).
 
     ``scale``: metres per unit of x, y, z (the specimen's units).  The format
     is in data/README.md ("trajectory.csv")."""
@@ -124,7 +130,8 @@ def parse_trajectory(data: Union[bytes, str], scale: float, filename: str = "<tr
         lines.pop()
     if not lines:
         raise fail(1, f"empty file: expected the header '{HEADER}'")
-    flex, poses = [], []
+    flex, poses, times = [], [], []
+    columns = HEADER.split(",")
     for number, raw in enumerate(lines, start=1):
         if len(raw) > MAX_LINE:
             raise fail(number, f"line longer than {MAX_LINE} characters")
@@ -134,14 +141,15 @@ def parse_trajectory(data: Union[bytes, str], scale: float, filename: str = "<tr
         if text.endswith("\r"):
             text = text[:-1]
         if number == 1:
-            if text != HEADER:
-                raise fail(1, f"bad header: expected '{HEADER}'")
+            if text not in (HEADER, HEADER_TIMED):
+                raise fail(1, f"bad header: expected '{HEADER}' or '{HEADER_TIMED}'")
+            columns = text.split(",")
             continue
         fields = text.split(",")
-        if len(fields) != 13:
-            raise fail(number, f"expected 13 comma-separated values, got {len(fields)}")
+        if len(fields) != len(columns):
+            raise fail(number, f"expected {len(columns)} comma-separated values, got {len(fields)}")
         values = []
-        for col, tok in zip(HEADER.split(","), fields):
+        for col, tok in zip(columns, fields):
             if not _REAL.match(tok):
                 shown = tok.strip()[:40].encode("unicode_escape").decode("ascii")
                 raise fail(number, f"{col}: '{shown}' is not a number")
@@ -149,6 +157,11 @@ def parse_trajectory(data: Union[bytes, str], scale: float, filename: str = "<tr
             if not math.isfinite(v):
                 raise fail(number, f"{col}: not finite")
             values.append(v)
+        if len(columns) > 13:
+            t = values.pop(0)
+            if times and not t > times[-1]:
+                raise fail(number, f"time {t:.17g} s does not increase (previous {times[-1]:.17g} s)")
+            times.append(t)
         problem = _rotation_problem(values[4:])
         if problem is not None:
             raise fail(number, problem)
@@ -157,23 +170,42 @@ def parse_trajectory(data: Union[bytes, str], scale: float, filename: str = "<tr
         poses.append(pose(R, np.array(values[1:4]) * scale))
     if not poses:
         raise fail(len(lines), "no samples after the header")
-    return np.array(flex), np.array(poses)
+    return np.array(flex), np.array(poses), (np.array(times) if times else None)
 
 
-def load_trajectory(specimen: Union[Specimen, str, Path], path: Union[str, Path, None] = None
-                    ) -> Trajectory:
-    """Read the trajectory.csv of a specimen (a Specimen, or its folder/file).
+def trajectory_path(specimen: Specimen, trajectory: Union[str, Path, None] = None) -> Path:
+    """The file of a trajectory: ``None``, the specimen's default (its first
+    'trajectory NAME' line, else its trajectory.csv); a name of one of its
+    'trajectory' lines (trajectories/NAME.csv beside specimen.txt); or a path
+    to a trajectory file."""
+    folder = specimen.folder
+    if trajectory is None:
+        if folder is None:
+            raise ValueError("the specimen has no path: pass the trajectory's path")
+        if specimen.trajectories:
+            return folder / TRAJECTORY_DIR / f"{specimen.trajectories[0]}.csv"
+        return folder / TRAJECTORY_FILE
+    if isinstance(trajectory, str) and trajectory in specimen.trajectories and folder is not None:
+        return folder / TRAJECTORY_DIR / f"{trajectory}.csv"
+    path = Path(trajectory)
+    if not path.is_file():
+        known = ", ".join(specimen.trajectories) or f"none (its trajectory is {TRAJECTORY_FILE})"
+        raise TrajectoryError(f"{trajectory}:0: neither a trajectory of specimen {specimen.name} "
+                              f"(it has: {known}) nor a trajectory file")
+    return path
 
-    ``path`` overrides the file (default: trajectory.csv beside specimen.txt)."""
+
+def load_trajectory(specimen: Union[Specimen, str, Path],
+                    trajectory: Union[str, Path, None] = None) -> Trajectory:
+    """Read a trajectory of a specimen (a Specimen, or its folder/file):
+    ``trajectory`` is None (the default one), a name or a path
+    (:func:`trajectory_path`)."""
     if not isinstance(specimen, Specimen):
         specimen = load_specimen(specimen)
-    if path is None:
-        if specimen.path is None:
-            raise ValueError("the specimen has no path: pass the trajectory's path")
-        path = specimen.path.parent / TRAJECTORY_FILE
-    path = Path(path)
-    flexion, sensor = parse_trajectory(read_bounded(path, TrajectoryError), specimen.scale, str(path))
-    return Trajectory(flexion, tibia_poses(specimen, sensor), sensor, path)
+    path = trajectory_path(specimen, trajectory)
+    flexion, sensor, times = parse_trajectory(read_bounded(path, TrajectoryError), specimen.scale,
+                                              str(path))
+    return Trajectory(flexion, tibia_poses(specimen, sensor), sensor, path, times, path.stem)
 
 
 def tibia_poses(specimen: Specimen, sensor_poses: np.ndarray) -> np.ndarray:
@@ -183,16 +215,20 @@ def tibia_poses(specimen: Specimen, sensor_poses: np.ndarray) -> np.ndarray:
 
 
 def write_trajectory(path: Union[str, Path], flexion_deg: Sequence[float],
-                     sensor_poses: Sequence[np.ndarray], scale: float = 1e-3) -> Path:
-    """Write sensor poses T_i (translations in m) as trajectory.csv, x y z in
-    units of ``scale`` metres (1e-3: mm).  ``path``: file or specimen folder."""
+                     sensor_poses: Sequence[np.ndarray], scale: float = 1e-3,
+                     time_s: Optional[Sequence[float]] = None) -> Path:
+    """Write sensor poses T_i (translations in m) as a trajectory file, x y z
+    in units of ``scale`` metres (1e-3: mm), with a time column if
+    ``time_s`` is given.  ``path``: file or specimen folder (its trajectory.csv)."""
     path = Path(path)
     if path.is_dir():
         path = path / TRAJECTORY_FILE
-    rows = [HEADER]
-    for f, T in zip(flexion_deg, sensor_poses):
+    rows = [HEADER if time_s is None else HEADER_TIMED]
+    for k, (f, T) in enumerate(zip(flexion_deg, sensor_poses)):
         T = np.asarray(T, dtype=float)
         vals = [float(f)] + list(T[:3, 3] / scale) + list(T[:3, :3].ravel())
+        if time_s is not None:
+            vals.insert(0, float(time_s[k]))
         rows.append(",".join(_num(v) for v in vals))
     text = "\n".join(rows) + "\n"
     parse_trajectory(text, scale, str(path))
@@ -201,5 +237,8 @@ def write_trajectory(path: Union[str, Path], flexion_deg: Sequence[float],
 
 
 def _num(v: float) -> str:
+    """Short where 15 digits read back as v, else exact (repr)."""
     text = f"{v:.15g}"
-    return "0" if text == "-0" else text
+    if text == "-0":
+        return "0"
+    return text if float(text) == v else repr(float(v))

@@ -147,6 +147,7 @@ static double law_force(const AclAxial *c, double d)
 {
     if (c->law == ACL_AXIAL_LINEAR) return c->lambda * (d - c->d0);
     double e = (d - c->d0) / c->d0, k = c->lambda * c->d0;
+    if (e < 0.0 && c->buckles) return -law_force(c, c->d0 * (1.0 - e)); /* mirrored: f odd */
     if (e <= 0.0) return 0.0;
     if (e < c->et) return k * e * e / (2.0 * c->et);
     return k * (e - c->et / 2.0);
@@ -155,6 +156,7 @@ static double law_dfdd(const AclAxial *c, double d)
 {
     if (c->law == ACL_AXIAL_LINEAR) return c->lambda;
     double e = (d - c->d0) / c->d0;
+    if (e < 0.0 && c->buckles) return law_dfdd(c, c->d0 * (1.0 - e)); /* mirrored: f' even */
     if (e <= 0.0) return 0.0;
     if (e < c->et) return c->lambda * e / c->et;
     return c->lambda;
@@ -221,14 +223,14 @@ static void axial_case(const AclAxial *c, double d, const char *label)
 static void test_axial(void)
 {
     /* a segment of a 30 mm fiber with 20 knots, 75 N/mm ligament, 9 fibers */
-    AclAxial lin = {ACL_AXIAL_LINEAR, 75000.0 * 19 / 9, 0.03 / 19, 0.0};
+    AclAxial lin = {ACL_AXIAL_LINEAR, 75000.0 * 19 / 9, 0.03 / 19, 0.0, 0};
     axial_case(&lin, 1.1 * lin.d0, "linear stretched");
     axial_case(&lin, 1.003 * lin.d0, "linear slightly stretched");
     axial_case(&lin, 0.9 * lin.d0, "linear compressed");
     axial_case(&lin, 0.5 * lin.d0, "linear strongly compressed");
     axial_case(&lin, lin.d0, "linear at rest");
 
-    AclAxial bl = {ACL_AXIAL_BLANKEVOORT, 75000.0 * 19 / 9, 0.03 / 19, 0.06};
+    AclAxial bl = {ACL_AXIAL_BLANKEVOORT, 75000.0 * 19 / 9, 0.03 / 19, 0.06, 0};
     axial_case(&bl, 0.95 * bl.d0, "blankevoort compressed");
     axial_case(&bl, 1.02 * bl.d0, "blankevoort toe");
     axial_case(&bl, 1.04 * bl.d0, "blankevoort toe (upper)");
@@ -247,9 +249,15 @@ static void test_axial(void)
 
     /* acl_axial_eval: f = dE/dd and dfdd = df/dd (FD), and the documented
      * closed form, in each regime of both laws. */
-    const AclAxial *laws[2] = {&lin, &bl};
-    const double strains[] = {-0.3, -0.05, 0.01, 0.02, 0.035, 0.05, 0.07, 0.1, 0.4};
-    for (int L = 0; L < 2; L++) {
+    /* a segment of a fiber of several segments: compression mirrored */
+    AclAxial bb = bl;
+    bb.buckles = 1;
+    axial_case(&bb, 0.98 * bb.d0, "blankevoort buckling, compressed (toe)");
+    axial_case(&bb, 0.9 * bb.d0, "blankevoort buckling, compressed (linear)");
+    axial_case(&bb, 1.04 * bb.d0, "blankevoort buckling, toe");
+    const AclAxial *laws[3] = {&lin, &bl, &bb};
+    const double strains[] = {-0.3, -0.05, -0.02, 0.01, 0.02, 0.035, 0.05, 0.07, 0.1, 0.4};
+    for (int L = 0; L < 3; L++) {
         const AclAxial *c = laws[L];
         for (size_t i = 0; i < sizeof strains / sizeof strains[0]; i++) {
             double d = c->d0 * (1.0 + strains[i]), E, f, k, dEdd, dfdd;

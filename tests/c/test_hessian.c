@@ -67,8 +67,8 @@ int main(void)
         bowed[3 * i + 1] = -0.03 * t;
         bowed[3 * i + 2] = 0.001 * t * t;
     }
-    AclFiberData fibers[2] = {{"bowed", 7, bowed, 0.0}, {"straight", 2, straight, 0.0}};
-    AclSpecimen s = {"hessian", 2, fibers, {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
+    AclFiberData fibers[2] = {{.name = "bowed", .nPoints = 7, .points = bowed}, {.name = "straight", .nPoints = 2, .points = straight}};
+    AclSpecimen s = {.name = "hessian", .nFibers = 2, .fibers = fibers, .acquisitionPose = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
     const int laws[2] = {ACL_AXIAL_LINEAR, ACL_AXIAL_BLANKEVOORT};
     unsigned seed = 7;
     for (int li = 0; li < 2; li++) {

@@ -112,10 +112,10 @@ int main(void)
     }
     AclFiberData fibers[NF];
     for (int f = 0; f < NF; f++) {
-        fibers[f] = (AclFiberData){"", 5, pts[f], e0[f]};
+        fibers[f] = (AclFiberData){.nPoints = 5, .points = pts[f], .refStrain = e0[f]};
         snprintf(fibers[f].name, sizeof fibers[f].name, "F%d", f + 1);
     }
-    AclSpecimen s = {"jacobian", NF, fibers, {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
+    AclSpecimen s = {.name = "jacobian", .nFibers = NF, .fibers = fibers, .acquisitionPose = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
     AclParams p;
     acl_params_default(&p);
     p.particlesPerFiber = 12;

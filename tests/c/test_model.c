@@ -552,7 +552,7 @@ static double recompute_fiber(const RestState *rs, const double *x, int f, doubl
 {
     const int M = rs->M;
     double E = 0.0, g[9], fb[3];
-    AclAxial ax = {rs->p.axialLaw, rs->lambda, 0.0, rs->p.transitionStrain};
+    AclAxial ax = {rs->p.axialLaw, rs->lambda, 0.0, rs->p.transitionStrain, rs->M > 2};
     for (int k = 0; k < 3; k++) Ff[k] = Ft[k] = 0.0;
     for (int s = 0; s < M - 1; s++) {
         ax.d0 = rs->d0[f][s];
@@ -772,7 +772,7 @@ static void test_trajectory_and_invariance(const char *label, const double e0[NF
                     double ff[3], ft[3], arm[3], mo[3];
                     E += recompute_fiber(&rs, x, f, ff, ft);
                     /* the last axial connector's tension */
-                    AclAxial ax = {p.axialLaw, rs.lambda, rs.d0[f][MK - 2], p.transitionStrain};
+                    AclAxial ax = {p.axialLaw, rs.lambda, rs.d0[f][MK - 2], p.transitionStrain, MK > 2};
                     double e, t, dfdd;
                     acl_axial_eval(&ax, dist3(x + 3 * (MK - 1), x + 3 * (MK - 2)), &e, &t, &dfdd);
                     CHECK_CLOSE(o->fiberForce[f], t, 1e-12, 1e-14 * fs);

@@ -61,10 +61,10 @@ static void ligament(Spec *sp)
             p[0] += 0.002 * sin(PI * s) * cos(t);
             p[1] += 0.002 * sin(PI * s) * sin(t);
         }
-        sp->f[f] = (AclFiberData){"", NP, sp->pts[f], 0.02 * (f + 1)};
+        sp->f[f] = (AclFiberData){.nPoints = NP, .points = sp->pts[f], .refStrain = 0.02 * (f + 1)};
         snprintf(sp->f[f].name, sizeof sp->f[f].name, "F%d", f + 1);
     }
-    sp->s = (AclSpecimen){"solvers", NF, sp->f, {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
+    sp->s = (AclSpecimen){.name = "solvers", .nFibers = NF, .fibers = sp->f, .acquisitionPose = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
 }
 
 /* Parameters of the test ligament: a soft one (stiffness 500 N/m: its
@@ -409,8 +409,8 @@ static void test_oscillator(void)
     for (int is = 0; is < 2; is++) {
         snprintf(g_ctx, sizeof g_ctx, "oscillator: %s", names[is]);
         double pts[6] = {0, 0, 0, 0, 0, L0};
-        AclFiberData fd = {"F1", 2, pts, 0.0};
-        AclSpecimen s = {"oscillator", 1, &fd, {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
+        AclFiberData fd = {.name = "F1", .nPoints = 2, .points = pts};
+        AclSpecimen s = {.name = "oscillator", .nFibers = 1, .fibers = &fd, .acquisitionPose = {0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1}};
         AclParams p;
         acl_params_default(&p);
         p.particlesPerFiber = 3;
