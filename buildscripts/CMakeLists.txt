@@ -146,7 +146,7 @@ add_custom_command(
     COMMAND ${KNEE_GENERATE_COMMAND}
     COMMAND "${CMAKE_COMMAND}" -E touch "${KNEE_GEN_DIR}/generate.stamp"
     DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/generate.py" "${CMAKE_CURRENT_SOURCE_DIR}/variables.py"
-            "${CMAKE_CURRENT_SOURCE_DIR}/knee_variables.py"
+            "${CMAKE_CURRENT_SOURCE_DIR}/knee_variables.py" "${KNEE_DIR}/knee_ligaments.c"
     COMMENT "Generating the knee's model descriptions and knee_variables.h"
     VERBATIM)
 add_custom_target(knee_generated DEPENDS "${KNEE_GEN_DIR}/generate.stamp")

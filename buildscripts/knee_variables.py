@@ -6,6 +6,8 @@ equal knee_params_default (checked by tests/c/test_knee_table.c).
 """
 
 import math
+import re
+from pathlib import Path
 
 from variables import LOG_CATEGORIES, UNITS, Var, _out, _param  # noqa: F401 (shared)
 
@@ -50,6 +52,13 @@ RESTRAINTS = [
     ("internalCapsule", "capsule: resists internal rotation", 5 * DEG, 10 * DEG, 0.5 / DEG),
     ("externalCapsule", "capsule: resists external rotation", 5 * DEG, 10 * DEG, 0.5 / DEG),
 ]
+
+# The ligament strands of fmu_src/knee/knee_ligaments.h (generated from OpenSim
+# JAM's lenhart2015 by data/scripts/make_knee_ligaments.py): their count and
+# names, for the per-strand outputs.
+_LIGAMENTS_C = Path(__file__).resolve().parents[1] / "fmu_src" / "knee" / "knee_ligaments.c"
+LIGAMENT_NAMES = re.findall(r'^\s*\{"(\w+)",', _LIGAMENTS_C.read_text(), re.M)
+N_LIGAMENTS = len(LIGAMENT_NAMES)
 
 _ROTATIONAL = {"lcl", "mcl", "internalCapsule", "externalCapsule"}
 
@@ -107,11 +116,19 @@ VARIABLES = [
            "Internal rotation (rad) of the reference pose at flexion 0, 10, ..., 120 deg",
            shape=(13,)),
     *_restraint_params(),
+    _param("referenceOffset", "Real", [0.0] * 3, "m",
+           "Origin of the tibia frame in the reference pose, femur frame (r0: r = r0 + R_F d)",
+           shape=(3,)),
+    _param("referenceAdduction", "Real", 0.0, "1",
+           "Adduction (rad) of the reference pose: R_F = Rz(-flexion) Rx(a0) Ry(coupled rotation)"),
     _param("translationalDamping", "Real", 300.0, "N.s/m", "Damping of each translation"),
     _param("rotationalDamping", "Real", 2.0, "N.m.s/rad", "Damping of each free rotation"),
     _param("maxStep", "Real", 1e-4, "s", "Largest internal (backward Euler) step"),
     _param("tolerance", "Real", 1e-9, "1", "Newton tolerance relative to the force scale"),
     _param("maxIterations", "Integer", 50, None, "Newton iterations per internal step"),
+    _param("ligaments", "Integer", 0, None,
+           "1: the non-ACL ligaments of OpenSim JAM's lenhart2015 knee act as straight "
+           "Blankevoort strands (PCL, MCL, LCL, popliteofibular, posterior capsule); 0: off"),
 
     # Outputs.
     _out("tibia.r", "m", "Origin of the tibia frame in the femur frame (the ACL FMU's tibia.r)",
@@ -127,6 +144,14 @@ VARIABLES = [
     _out("restraint.M", "N.m", "Moment of the passive restraints and damping on the tibia about "
          "its origin, femur frame", "restraintM", shape=(3,)),
     _out("contact.force", "N", "Tibiofemoral contact force (>= 0)", "contactForce"),
+    _out("ligament.force", "N", "Tension of each ligament strand (" + ", ".join(LIGAMENT_NAMES)
+         + "; 0 with ligaments = 0)", "ligamentForce", shape=(N_LIGAMENTS,)),
+    _out("ligament.strain", "1", "Strain of each ligament strand, (l - slack length) / slack length",
+         "ligamentStrain", shape=(N_LIGAMENTS,)),
+    _out("ligaments.F", "N", "Force of all ligament strands on the tibia, femur frame", "ligamentsF",
+         shape=(3,)),
+    _out("ligaments.M", "N.m", "Moment of all ligament strands on the tibia about its origin, femur "
+         "frame", "ligamentsM", shape=(3,)),
     _out("energy", "J", "Kinetic energy plus the restraints' elastic energy", "energy"),
     _out("solver.iterations", None, "Newton iterations of the last step", "iterations",
          type_="Integer"),
@@ -142,8 +167,9 @@ def documentation_html(spec, e):
 z lateral. <code>tibia.r</code>, <code>tibia.R</code> are the tibia frame in it (a tibia
 point p is at r + R p), the inputs of the ACL FMU.</li>
 <li>Flexion is prescribed: the reference pose at flexion &phi; is
-R<sub>F</sub> = Rz(&minus;&phi;) Ry(&psi;(&phi;)), r<sub>F</sub> = 0, &psi; interpolated in
-<code>coupledRotation</code>. The five coordinates are about it: r = R<sub>F</sub> d,
+R<sub>F</sub> = Rz(&minus;&phi;) Rx(a<sub>0</sub>) Ry(&psi;(&phi;)), r<sub>F</sub> = r<sub>0</sub>,
+&psi; interpolated in <code>coupledRotation</code>, a<sub>0</sub> = <code>referenceAdduction</code>,
+r<sub>0</sub> = <code>referenceOffset</code>. The five coordinates are about it: r = r<sub>0</sub> + R<sub>F</sub> d,
 R = R<sub>F</sub> Ry(a<sub>y</sub>) Rx(a<sub>x</sub>).</li>
 <li>Loads (<code>load.*</code>, <code>acl.*</code>, <code>restraint.*</code>) are in the femur
 frame, moments about the tibia frame origin; <code>acl.F</code>, <code>acl.M</code> are the
@@ -151,6 +177,9 @@ ACL FMU's <code>tibia.F</code>, <code>tibia.M</code>.</li>
 <li><code>acl.K</code>: the ACL's stiffness at the pose of the step's start; over the step the
 ACL load is (acl.F, acl.M) &minus; K (r &minus; r<sub>0</sub>, log(R R<sub>0</sub><sup>T</sup>)).
 Zero (the default) is the plain zero-order-hold coupling.</li>
+<li><code>ligaments</code> = 1: the non-ACL ligaments of OpenSim JAM's lenhart2015 knee
+(PCL, MCL, LCL, popliteofibular ligament, posterior capsule; Lenhart et al. 2015) act as straight
+strands with the Blankevoort 1991 law; JAM's wrapping surfaces are not modelled.</li>
 <li>Each doStep integrates backward Euler in internal steps of at most
 <code>maxStep</code>; a failed step returns Discard and keeps the state.</li>
 </ul>"""

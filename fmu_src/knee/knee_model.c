@@ -87,6 +87,7 @@ void knee_params_default(KneeParams *p)
     p->maxStep = 1e-4;
     p->tolerance = 1e-9;
     p->maxIterations = 50;
+    p->ligaments = 0;
 }
 
 static int check_real(const char *name, double v, double lo, double hi, int loOpen, char *err, size_t n)
@@ -128,8 +129,13 @@ int knee_params_check(const KneeParams *p, char *err, size_t n)
         snprintf(name, sizeof name, "%s.toe", RESTRAINTS[i].name);
         if (check_real(name, r->toe, 0.0, 1.0, 0, err, n)) return KNEE_EINVAL;
         snprintf(name, sizeof name, "%s.stiffness", RESTRAINTS[i].name);
-        if (check_real(name, r->stiffness, 0.0, 1e12, 1, err, n)) return KNEE_EINVAL;
+        if (check_real(name, r->stiffness, 0.0, 1e12, 0, err, n)) return KNEE_EINVAL;
     }
+    for (int i = 0; i < 3; i++) {
+        snprintf(name, sizeof name, "referenceOffset[%d]", i + 1);
+        if (check_real(name, p->referenceOffset[i], -0.1, 0.1, 0, err, n)) return KNEE_EINVAL;
+    }
+    if (check_real("referenceAdduction", p->referenceAdduction, -PI / 4, PI / 4, 0, err, n)) return KNEE_EINVAL;
     if (check_real("translationalDamping", p->translationalDamping, 0.0, 1e9, 0, err, n) ||
         check_real("rotationalDamping", p->rotationalDamping, 0.0, 1e9, 0, err, n) ||
         check_real("maxStep", p->maxStep, 0.0, 10.0, 1, err, n) ||
@@ -139,6 +145,9 @@ int knee_params_check(const KneeParams *p, char *err, size_t n)
     if (p->maxIterations < 1 || p->maxIterations > 100000)
         return fail(err, n, KNEE_EINVAL, "parameter maxIterations = %d is outside the accepted range [1, 100000]",
                     p->maxIterations);
+    if (p->ligaments != 0 && p->ligaments != 1)
+        return fail(err, n, KNEE_EINVAL, "parameter ligaments = %d is outside the accepted range [0, 1]",
+                    p->ligaments);
     return KNEE_OK;
 }
 
@@ -250,9 +259,12 @@ static void kinematics(const KneeParams *p, double flexion, const double q[5], K
 {
     double A[9], B[9];
     rot_z(-flexion, A);
+    rot_x(p->referenceAdduction, B);
+    matmul3(A, B, A);
     rot_y(coupled_rotation(p->coupledRotation, flexion), B);
     matmul3(A, B, k->RF);
     matvec3(k->RF, q, k->r);
+    for (int i = 0; i < 3; i++) k->r[i] += p->referenceOffset[i];
     rot_y(q[KNEE_AY], A);
     rot_x(q[KNEE_AX], B);
     matmul3(A, B, k->R);
@@ -311,6 +323,80 @@ double knee_restraint_law(const KneeRestraint *r, double u, double *dfdu, double
     return f;
 }
 
+double knee_strand_law(double stiffness, double slackLength, double transitionStrain, double length, double *dfdl,
+                       double *energy)
+{
+    double k = stiffness, et = transitionStrain, e = (length - slackLength) / slackLength, f, d, w;
+    if (!(e > 0.0))
+        f = d = w = 0.0;
+    else if (e < et) {
+        f = k * e * e / (2.0 * et);
+        d = k * e / et;
+        w = k * e * e * e / (6.0 * et);
+    } else {
+        f = k * (e - 0.5 * et);
+        d = k;
+        w = k * (et * et / 6.0 + 0.5 * e * (e - et));
+    }
+    if (dfdl) *dfdl = d / slackLength;
+    if (energy) *energy = w * slackLength;
+    return f;
+}
+
+static void cross3(const double a[3], const double b[3], double c[3])
+{
+    double t[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+    memcpy(c, t, sizeof t);
+}
+
+/* One strand at the pose of k: tension f, dl/dq (dl[5]), and if H, the
+ * Hessian of its length-energy's generalized force added as dQ/dq -= f'(l)
+ * dl dl^T + f d2l/dq2.  Adds -f dl to Q; returns f and its strain, force on
+ * the tibia and moment about r in *strain, F, M if not NULL.  A strand of
+ * (near) zero length has no direction and no force. */
+static double strand(const KneeLigament *g, const Kin *k, double Q[5], double *H, double *strain, double F[3],
+                     double M[3], double *energy)
+{
+    double rho[3], d[3], l;
+    matvec3(k->R, g->tibia, rho);
+    for (int i = 0; i < 3; i++) d[i] = k->r[i] + rho[i] - g->femur[i];
+    l = sqrt(dot3(d, d));
+    if (strain) *strain = (l - g->slackLength) / g->slackLength;
+    if (F) F[0] = F[1] = F[2] = M[0] = M[1] = M[2] = 0.0;
+    if (energy) *energy = 0.0;
+    if (!(l > 1e-12)) return 0.0;
+    double df, f = knee_strand_law(g->stiffness, g->slackLength, g->transitionStrain, l, &df, energy);
+    if (!(f > 0.0) && !(df > 0.0)) return 0.0;
+    double n[3] = {d[0] / l, d[1] / l, d[2] / l}, x[5][3], dl[5];
+    for (int i = 0; i < 3; i++)
+        for (int j = 0; j < 3; j++) x[i][j] = k->RF[3 * j + i]; /* dx/dd_i: column i of R_F */
+    cross3(k->ax, rho, x[KNEE_AX]);
+    cross3(k->ay, rho, x[KNEE_AY]);
+    for (int i = 0; i < 5; i++) {
+        dl[i] = dot3(n, x[i]);
+        Q[i] -= f * dl[i];
+    }
+    if (F) {
+        for (int i = 0; i < 3; i++) F[i] = -f * n[i];
+        cross3(rho, F, M);
+    }
+    if (!H) return f;
+    /* d2x/dq2: nonzero for the rotations only, a_x x (a_x x rho),
+     * a_y x (a_y x rho) and (both mixed terms) a_y x (a_x x rho) */
+    double xx[3], xy[3], yy[3];
+    cross3(k->ax, x[KNEE_AX], xx);
+    cross3(k->ay, x[KNEE_AX], xy);
+    cross3(k->ay, x[KNEE_AY], yy);
+    for (int i = 0; i < 5; i++)
+        for (int j = 0; j < 5; j++) {
+            double d2 = (dot3(x[i], x[j]) - dl[i] * dl[j]) / l;
+            if (i >= KNEE_AX && j >= KNEE_AX)
+                d2 += dot3(n, i == KNEE_AX && j == KNEE_AX ? xx : (i == KNEE_AY && j == KNEE_AY ? yy : xy));
+            H[5 * i + j] -= df * dl[i] * dl[j] + f * d2;
+        }
+    return f;
+}
+
 void knee_mass_matrix(const KneeParams *p, double M[25])
 {
     const double m = p->mass, *c = p->com;
@@ -362,6 +448,13 @@ static void forces(const KneeParams *p, const KneeInputs *in, const double r0[3]
 
     Kin k;
     kinematics(p, flexion, q, &k);
+    if (p->ligaments)
+        for (int i = 0; i < KNEE_N_LIGAMENTS; i++) {
+            double before[5];
+            memcpy(before, Q, sizeof before);
+            S = fmax(S, strand(&KNEE_LIGAMENTS[i], &k, Q, dQdq, NULL, NULL, NULL, NULL));
+            for (int j = 0; j < 5; j++) S = fmax(S, fabs(Q[j] - before[j]));
+        }
     /* ACL: (F0, M0) - K (r - r0, log(R R0^T)) */
     double rel[9], dx[6], W[6];
     matmul3_bt(k.R, R0, rel);
@@ -457,6 +550,18 @@ static void compute_outputs(KneeModel *m, int iterations)
         o->restraintQ[c] -= sigma * f;
         E += e;
         if (i == KNEE_CONTACT) o->contactForce = f;
+    }
+    memset(o->ligamentsF, 0, sizeof o->ligamentsF);
+    memset(o->ligamentsM, 0, sizeof o->ligamentsM);
+    for (int i = 0; i < KNEE_N_LIGAMENTS; i++) {
+        double F[3], M[3], e = 0.0;
+        if (!m->p.ligaments) {
+            o->ligamentForce[i] = o->ligamentStrain[i] = 0.0;
+            continue;
+        }
+        o->ligamentForce[i] = strand(&KNEE_LIGAMENTS[i], &k, o->restraintQ, NULL, &o->ligamentStrain[i], F, M, &e);
+        E += e;
+        for (int j = 0; j < 3; j++) o->ligamentsF[j] += F[j], o->ligamentsM[j] += M[j];
     }
     matvec3(k.RF, o->restraintQ, o->restraintF);
     for (int i = 0; i < 3; i++) o->restraintM[i] = o->restraintQ[KNEE_AX] * k.ax[i] + o->restraintQ[KNEE_AY] * k.ay[i];

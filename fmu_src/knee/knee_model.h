@@ -9,16 +9,19 @@
  *
  * Flexion phi (rad, positive = flexion) is prescribed.  The reference
  * (neutral) pose at flexion phi is
- *   R_F(phi) = Rz(-phi) Ry(psi(phi)),  r_F = 0,
+ *   R_F(phi) = Rz(-phi) Rx(a0) Ry(psi(phi)),  r_F = r0,
  * psi the coupled internal rotation of the passive path, interpolated
  * linearly in `coupledRotation` (values at 0, 10, ..., 120 deg; held constant
- * outside), with
+ * outside), a0 = referenceAdduction and r0 = referenceOffset constant (0 by
+ * default: the Rajagopal path; a reference pose taken from another model,
+ * e.g. OpenSim JAM's knee_r coordinates (flex, add, rot, tx, ty, tz) at one
+ * flexion, is a0 = add, psi = rot, r0 = (tx, ty, tz)), with
  *   Rx(a) = [[1,0,0],[0,c,-s],[0,s,c]], Ry(a) = [[c,0,s],[0,1,0],[-s,0,c]],
  *   Rz(a) = [[c,-s,0],[s,c,0],[0,0,1]].
  * Five free coordinates q = (dx, dy, dz, ax, ay) (KNEE_DX...KNEE_AY) are taken
  * relative to the reference pose, in the reference tibia frame (x anterior,
  * y superior along the tibia, z lateral):
- *   r = R_F d,  d = (dx, dy, dz)        dx > 0: anterior drawer of the tibia
+ *   r = r0 + R_F d,  d = (dx, dy, dz)   dx > 0: anterior drawer of the tibia
  *   R = R_F Ry(ay) Rx(ax)                ay > 0: internal rotation;
  *                                        ax > 0: distal tibia moves medially
  *                                        (varus, for this right knee).
@@ -42,8 +45,23 @@
  * (t = 0: linear); elastic energy k u^3 / (6 t) in the toe, k t^2/6 +
  * k u (u - t)/2 beyond.  Its generalized force on q_i is -sigma f(u).  The
  * coordinate and direction of each restraint are fixed (knee_restraint_info);
- * slack, toe and stiffness are parameters.  Linear damping -c qdot_i acts on
- * every coordinate (translational / rotational coefficient).
+ * slack, toe and stiffness are parameters (stiffness 0: the restraint is
+ * off).  Linear damping -c qdot_i acts on every coordinate (translational /
+ * rotational coefficient).
+ *
+ * Ligament strands (parameter ligaments = 1): the non-ACL ligaments of
+ * OpenSim JAM's lenhart2015 knee (knee_ligaments.h, generated from the model
+ * by data/scripts/make_knee_ligaments.py), each a straight strand from a
+ * femur point p_f (femur frame) to a tibia point p_t (tibia frame): length
+ * l = |r + R p_t - p_f|, strain e = (l - l0) / l0 and tension, OpenSim's
+ * Blankevoort1991Ligament without damping (k linear_stiffness in N per unit
+ * strain, l0 slack_length, et transition_strain),
+ *   f(e) = 0 (e <= 0),  k e^2 / (2 et) (0 < e < et),  k (e - et/2) (e >= et),
+ * elastic energy l0 k e^3 / (6 et) in the toe, l0 k (et^2/6 + e (e - et)/2)
+ * beyond.  The tension pulls the tibia point towards p_f; its generalized
+ * force is Q_i = -f dl/dq_i (the strand's force and its moment about r,
+ * through J^T), its Jacobian the exact second derivative of the energy.  JAM's
+ * wrapping surfaces are not modelled (a wrapped strand is straight here).
  *
  * Mass matrix: constant, the rigid shank's kinetic energy
  *   T = 1/2 m |ddot + w x c|^2 + 1/2 w^T I_c w,  w = (axdot, aydot, 0),
@@ -91,6 +109,8 @@
 
 #include <stddef.h>
 
+#include "knee_ligaments.h"
+
 #define KNEE_N_COUPLED 13  /* coupledRotation table: 0, 10, ..., 120 deg */
 #define KNEE_FLEXION_MIN (-0.5) /* rad: accepted flexion inputs */
 #define KNEE_FLEXION_MAX 2.6
@@ -134,11 +154,14 @@ typedef struct {
     double inertia[3]; /* kg·m², central, about the tibia axes */
     double coupledRotation[KNEE_N_COUPLED]; /* rad */
     KneeRestraint restraint[KNEE_N_RESTRAINTS];
+    double referenceOffset[3];   /* m, femur frame: r0 of the reference pose */
+    double referenceAdduction;   /* rad: a0 of the reference pose */
     double translationalDamping; /* N·s/m */
     double rotationalDamping;    /* N·m·s/rad */
     double maxStep;              /* s */
     double tolerance;            /* relative to the force scale S */
     int maxIterations;           /* Newton iterations per substep */
+    int ligaments;               /* 1: the ligament strands act, 0: not */
 } KneeParams;
 
 /* Defaults:
@@ -155,9 +178,13 @@ typedef struct {
  *    distraction 0, 1 mm, 200 N/mm; medial, lateral 1 mm, 1 mm, 100 N/mm;
  *    lcl, mcl 2 deg, 3 deg, 10 N·m/deg; internalCapsule, externalCapsule
  *    5 deg, 10 deg, 0.5 N·m/deg;
+ *  - referenceOffset 0, referenceAdduction 0;
  *  - damping 300 N·s/m and 2 N·m·s/rad: choices, not from the literature
  *    (damping ratio 0.7 of the drawer on anteriorSecondary's linear part);
- *  - maxStep 1e-4 s, tolerance 1e-9, maxIterations 50. */
+ *  - maxStep 1e-4 s, tolerance 1e-9, maxIterations 50;
+ *  - ligaments 0 (the strands off: the coordinate restraints above stand
+ *    for every passive structure; `aclfiber drawer --jam` turns them on and
+ *    the coordinate restraints they replace off). */
 void knee_params_default(KneeParams *p);
 /* Checks every field (finite and in range); the message names the field. */
 int knee_params_check(const KneeParams *p, char *err, size_t errLen);
@@ -179,6 +206,12 @@ typedef struct {
     double restraintQ[5];
     double restraintF[3], restraintM[3];
     double contactForce; /* N, >= 0: the contact restraint's force */
+    /* Ligament strands (0 with ligaments = 0): tension (N) and strain of
+     * each, and their total force on the tibia and its moment about r
+     * (femur frame; the moment includes the component along the flexion
+     * axis, which restraintM leaves out). */
+    double ligamentForce[KNEE_N_LIGAMENTS], ligamentStrain[KNEE_N_LIGAMENTS];
+    double ligamentsF[3], ligamentsM[3];
     double energy;       /* J: kinetic + restraints' elastic energy */
     int iterations;      /* Newton iterations of the last step (all substeps) */
 } KneeOutputs;
@@ -210,6 +243,11 @@ void knee_generalized_force(const KneeParams *p, double flexion, const double q[
                             const double M[3], double Q[5]);
 /* The restraint law f(u); *dfdu and *energy if not NULL. */
 double knee_restraint_law(const KneeRestraint *r, double u, double *dfdu, double *energy);
+/* The strand law: tension f (N) of a strand of the given stiffness (N per
+ * unit strain), slack length l0 (m) and transition strain at length l (m);
+ * *dfdl (N/m) and *energy (J) if not NULL. */
+double knee_strand_law(double stiffness, double slackLength, double transitionStrain, double length,
+                       double *dfdl, double *energy);
 /* The constant 5x5 mass matrix, row-major. */
 void knee_mass_matrix(const KneeParams *p, double M[25]);
 /* Rotation vector of R (log map), robust near 0 and pi. */

@@ -162,13 +162,15 @@ def cmd_drawer(args):
 
     knee = _dist_fmu(args.knee_fmu, "ACLKnee_fmi2.fmu")
     acl = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
+    if args.jam:
+        return _drawer_jam(args, knee, acl)
     if not 0.0 <= args.flexion <= 120.0:
         raise UsageError(f"--flexion must be within 0..120 deg, got {args.flexion:g}")
     if not (math.isfinite(args.load) and abs(args.load) <= 1000.0):
         raise UsageError(f"--load must be a force within -1000..1000 N, got {args.load:g}")
     if not args.step > 0 or not args.time > 0:
         raise UsageError("--step and --time must be > 0")
-    out = Path(args.out)
+    out = Path(args.out or "results/drawer")
     say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
     axis = drawer.anterior_axis(math.radians(args.flexion), drawer.coupled_rotation_table(knee))
     say(f"drawer test, ACL intact ({args.scheme} coupling, step {1e3 * args.step:g} ms) ...")
@@ -191,6 +193,31 @@ def cmd_drawer(args):
     say(f"wrote {len(written)} files to {out}")
     if failed:
         print("aclfiber drawer: a run did not complete: " + "; ".join(failed), file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def _drawer_jam(args, knee, acl):
+    """aclfiber drawer --jam: OpenSim JAM's anterior laxity scene (jam_drawer)."""
+    from . import jam_drawer
+
+    ref = Path(args.jam_data) if args.jam_data else jam_drawer.REFERENCE_DIR
+    if not (ref / jam_drawer.LOAD_CSV).exists():
+        raise UsageError(f"JAM reference data not found in {ref} (--jam-data DIR)")
+    if not args.step > 0:
+        raise UsageError("--step must be > 0")
+    out = Path(args.out or "results/drawer-jam")
+    say = (lambda text: None) if args.quiet else (lambda text: print(text, file=sys.stderr))
+    say(f"JAM anterior laxity scene, intact and ACL-deficient ({args.scheme} coupling, "
+        f"step {1e3 * args.step:g} ms) ...")
+    scene = jam_drawer.run_scene(knee, acl, ref, step=args.step, scheme=args.scheme)
+    summary = jam_drawer.summarize(scene, knee, machine=jam_drawer.machine())
+    written = jam_drawer.write_results(out, scene, summary, plot=not args.no_plots)
+    sys.stdout.write(jam_drawer.summary_text(summary))
+    say(f"wrote {len(written)} files to {out}")
+    failed = [o["failure"] for o in scene["ours"].values() if not o["completed"]]
+    if failed:
+        print("aclfiber drawer --jam: a run did not complete: " + "; ".join(failed), file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
 
@@ -335,8 +362,16 @@ def make_parser():
                     help="ACL FMU, FMI 2 (default: dist/ACLFiber_fmi2.fmu of the repository)")
     dr.add_argument("--knee-fmu", metavar="PATH",
                     help="knee FMU, FMI 2 (default: dist/ACLKnee_fmi2.fmu of the repository)")
-    dr.add_argument("--out", metavar="DIR", default="results/drawer",
-                    help="output folder (default results/drawer)")
+    dr.add_argument("--out", metavar="DIR",
+                    help="output folder (default results/drawer, with --jam results/drawer-jam)")
+    dr.add_argument("--jam", action="store_true",
+                    help="OpenSim JAM's anterior laxity scene instead (lenhart2015: 25 deg, the "
+                         "anterior force of anterior_laxity_load.csv, JAM's start pose, the "
+                         "knee's lenhart2015 ligament strands), intact and ACL-deficient, "
+                         "reported next to JAM's; --flexion, --load, --time do not apply")
+    dr.add_argument("--jam-data", metavar="DIR",
+                    help="folder of the JAM reference data (default "
+                         "/work/shared/reference/opensim_jam_lenhart2015)")
     dr.add_argument("--stability", action="store_true",
                     help="also sweep the communication step for each coupling scheme and "
                          "report the largest stable one (stable_steps.json, .txt)")

@@ -21,7 +21,9 @@ communication step h, t_n = n h, pose x_n and ACL load F(x) = (F, M)(x):
     F(x_n) - K(x_n) (x - x_n) over the step, a linearly implicit coupling.
 
 The external inputs of the knee (``flexion``, ``load.F``, ``load.M``) are a
-function of time evaluated at the end of each step.  Without an ACL FMU (the
+function of time evaluated at the end of each step (with ``drive_uses_pose``,
+of time and the tibia pose at the step's start: a load fixed in the tibia,
+such as OpenSim JAM's anterior laxity force).  Without an ACL FMU (the
 ACL removed) the knee runs alone with ``acl.*`` zero.
 """
 
@@ -65,6 +67,10 @@ class CoupledRun:
     contact_force: np.ndarray      # (n,) N
     failure: Optional[str] = None  # why the run stopped early (None: it reached the end)
     cpu_s: float = 0.0             # process time of the loop
+    pose: Optional[np.ndarray] = None   # (n, 12): the knee's tibia.r, tibia.R (row-major)
+    # Outputs asked for with run_coupled(record=...): name -> (n,) values
+    # (knee outputs as named, ACL outputs as "acl:" + name; NaN without ACL).
+    recorded: dict = dataclasses.field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
@@ -106,19 +112,25 @@ class _Knee:
         x[self.K] = np.ravel(K)
         self.fmu.set_inputs(x)
 
-    def read(self):
+    def read(self, record=()):
         row = self.fmu.read_outputs()
         pose = np.array([float(row[n]) for n in self.POSE])
         q = np.array([float(row[n]) for n in self.COORDINATES])
         v = np.array([float(row[n]) for n in self.VELOCITIES])
+        self.last = {n: float(row[n]) for n in record}
         return pose, q, v, float(row["contact.force"])
 
 
 def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
                 stop_time: float, drive: KneeDrive, knee_parameters=None,
-                acl_parameters=None) -> CoupledRun:
+                acl_parameters=None, drive_uses_pose: bool = False,
+                record=()) -> CoupledRun:
     """One coupled run from t = 0 to stop_time at the communication step
-    `step`; acl_fmu None runs the knee without ACL.  A run that diverges
+    `step`; acl_fmu None runs the knee without ACL.  drive_uses_pose: the
+    drive is called as drive(t, pose), pose the 4x4 tibia pose at the start
+    of the step (at t = 0 the initial pose).  record: further output names
+    to keep at every communication point (knee outputs, or "acl:" + an ACL
+    FMU output).  A run that diverges
     (leaves the box MAX_TRANSLATION_M / MAX_ROTATION_RAD, or an FMU refuses a
     step) stops and says why in ``failure``; it does not raise."""
     if scheme not in SCHEMES:
@@ -129,24 +141,41 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
     if n_steps < 1 or abs(n_steps * step - stop_time) > 1e-9 * stop_time:
         raise ValueError(f"the stop time {stop_time} s is not a multiple of the step {step} s")
 
-    flexion0, F0, M0 = drive(0.0)
+    knee_record = [n for n in record if not n.startswith("acl:")]
+    acl_record = [n[4:] for n in record if n.startswith("acl:")]
+
+    def pose4(vec):
+        X = np.eye(4)
+        X[:3, 3] = vec[:3]
+        X[:3, :3] = np.reshape(vec[3:], (3, 3))
+        return X
+
+    def call(t, pose_vec):
+        return drive(t, pose4(pose_vec)) if drive_uses_pose else drive(t)
+
     knee_slave = FMU(knee_fmu, instance_name="knee")
     acl = None
-    records = {"t": [], "q": [], "v": [], "F": [], "M": [], "contact": []}
+    records = {"t": [], "q": [], "v": [], "F": [], "M": [], "contact": [], "pose": [],
+               "rec": []}
     failure = None
     try:
         knee = _Knee(knee_slave)
         knee_slave.set_parameters(knee_parameters)
+        # at t = 0 the pose is not known yet: drive(0, None)
+        flexion0, F0, M0 = drive(0.0, None) if drive_uses_pose else drive(0.0)
         knee.set(flexion0, F0, M0, np.zeros(3), np.zeros(3), np.zeros((6, 6)))
         knee_slave.initialize()
-        pose, q, v, contact = knee.read()
+        pose, q, v, contact = knee.read(knee_record)
         acl_FM = np.zeros(6)
+        acl_rec = np.full(len(acl_record), np.nan)
         if acl_fmu is not None:
             acl = FMU(acl_fmu, instance_name="acl")
             acl.set_parameters(acl_parameters)
             acl.set_inputs(pose)
             acl.initialize()
             acl_FM = acl.read_reals(_ACL_OUT)
+            if acl_record:
+                acl_rec = np.array(acl.read_reals(acl_record))
         K = np.zeros((6, 6))
         used = acl_FM                       # the ACL load the knee uses next
         t = 0.0
@@ -158,12 +187,14 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
             records["F"].append(used[:3])
             records["M"].append(used[3:])
             records["contact"].append(contact)
+            records["pose"].append(pose)
+            records["rec"].append([knee.last[k] for k in knee_record] + list(acl_rec))
             if n == n_steps:
                 break
             if np.any(np.abs(q[:3]) > MAX_TRANSLATION_M) or np.any(np.abs(q[3:]) > MAX_ROTATION_RAD):
                 failure = f"diverged at t = {t:.6g} s (coordinates {np.array2string(q, precision=4)})"
                 break
-            flexion, F, M = drive(t + step)
+            flexion, F, M = call(t + step, pose)
             try:
                 if acl is not None and scheme == "stiffness":
                     K = acl.ligament_stiffness(pose)
@@ -172,12 +203,14 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
                     acl.set_inputs(pose)        # x_n, in parallel with the knee
                     acl.do_step(t, step)
                 knee_slave.do_step(t, step)
-                pose, q, v, contact = knee.read()
+                pose, q, v, contact = knee.read(knee_record)
                 if acl is not None and scheme != "jacobi":
                     acl.set_inputs(pose)        # x_n+1, after the knee
                     acl.do_step(t, step)
                 if acl is not None:
                     acl_FM = acl.read_reals(_ACL_OUT)
+                    if acl_record:
+                        acl_rec = np.array(acl.read_reals(acl_record))
             except FMUError as e:
                 failure = f"at t = {t:.6g} s: {e}"
                 break
@@ -195,4 +228,7 @@ def run_coupled(knee_fmu: str, acl_fmu: Optional[str], scheme: str, step: float,
                       coordinates=np.array(records["q"]), velocities=np.array(records["v"]),
                       acl_force=np.array(records["F"]),
                       acl_moment=np.array(records["M"]), contact_force=np.array(records["contact"]),
-                      failure=failure, cpu_s=cpu)
+                      failure=failure, cpu_s=cpu, pose=np.array(records["pose"]),
+                      recorded={name: np.array(col) for name, col in
+                                zip(knee_record + ["acl:" + n for n in acl_record], np.array(records["rec"], dtype=float).T)}
+                      if record else {})

@@ -533,6 +533,178 @@ static void test_jacobian(void)
     }
 }
 
+
+/* ------------------------------------------------------------------ */
+/* Ligament strands (OpenSim's Blankevoort1991Ligament without damping) */
+
+/* The documented strand law, written out: tension and elastic energy at
+ * length l (k N per unit strain, slack length l0, transition strain et). */
+static double strand_f(double k, double l0, double et, double l)
+{
+    double e = (l - l0) / l0;
+    if (e <= 0.0) return 0.0;
+    return e < et ? k * e * e / (2.0 * et) : k * (e - et / 2.0);
+}
+static double strand_energy(double k, double l0, double et, double l)
+{
+    /* l0 * integral of f over the strain, by Simpson's rule on each branch
+     * (exact: f is quadratic in the toe, linear beyond) */
+    double e = (l - l0) / l0, w = 0.0;
+    if (e <= 0.0) return 0.0;
+    double a = fmin(e, et), m = 0.5 * a;
+    w += a / 6.0 * (0.0 + 4.0 * strand_f(k, l0, et, l0 * (1.0 + m)) + strand_f(k, l0, et, l0 * (1.0 + a)));
+    if (e > et) {
+        double b = 0.5 * (et + e);
+        w += (e - et) / 6.0 *
+             (strand_f(k, l0, et, l0 * (1.0 + et)) + 4.0 * strand_f(k, l0, et, l0 * (1.0 + b)) +
+              strand_f(k, l0, et, l0 * (1.0 + e)));
+    }
+    return l0 * w;
+}
+
+/* The strands' elastic energy at (flexion, q), from the pose and the table. */
+static double strands_energy(const KneeParams *p, double flexion, const double q[5])
+{
+    double r[3], R[9], E = 0.0;
+    knee_pose(p, flexion, q, r, R);
+    for (int i = 0; i < KNEE_N_LIGAMENTS; i++) {
+        const KneeLigament *g = &KNEE_LIGAMENTS[i];
+        double x[3], d[3];
+        mv3(R, g->tibia, x);
+        for (int j = 0; j < 3; j++) d[j] = r[j] + x[j] - g->femur[j];
+        E += strand_energy(g->stiffness, g->slackLength, g->transitionStrain, sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]));
+    }
+    return E;
+}
+
+static void test_strand_law(void)
+{
+    const double k = 500.0, l0 = 0.03, et = 0.06, h = 1e-7;
+    static const double strains[] = {-0.2, -1e-3, 1e-3, 0.02, 0.059, 0.061, 0.1, 0.3};
+    g_ctx[0] = 0;
+    for (size_t i = 0; i < sizeof strains / sizeof *strains; i++) {
+        double l = l0 * (1.0 + strains[i]), d, w;
+        snprintf(g_ctx, sizeof g_ctx, "strand law at strain %g", strains[i]);
+        double f = knee_strand_law(k, l0, et, l, &d, &w);
+        CHECK_CLOSE(f, strand_f(k, l0, et, l), 1e-14, 0.0);
+        CHECK_CLOSE(w, strand_energy(k, l0, et, l), 1e-12, 1e-18);
+        /* f' against central differences of f, f against those of the energy */
+        double fp[4], wp[4];
+        static const double off[4] = {1, -1, 2, -2};
+        for (int s = 0; s < 4; s++) fp[s] = knee_strand_law(k, l0, et, l + off[s] * h, NULL, &wp[s]);
+        CHECK_CLOSE(d, (8.0 * (fp[0] - fp[1]) - (fp[2] - fp[3])) / (12.0 * h), 1e-7, 1e-9 * k / l0);
+        CHECK_CLOSE(f, (8.0 * (wp[0] - wp[1]) - (wp[2] - wp[3])) / (12.0 * h), 1e-7, 1e-9 * k);
+    }
+    /* C1 at the transition strain, slack at and below l0 */
+    double d1, d2;
+    g_ctx[0] = 0;
+    CHECK_CLOSE(knee_strand_law(k, l0, et, l0 * (1.0 + et) * (1 - 1e-15), &d1, NULL),
+                knee_strand_law(k, l0, et, l0 * (1.0 + et) * (1 + 1e-15), &d2, NULL), 1e-12, 0.0);
+    CHECK_CLOSE(d1, d2, 1e-12, 0.0);
+    CHECK_CLOSE(knee_strand_law(k, l0, et, l0 * (1.0 + et), NULL, NULL), k * et / 2.0, 1e-14, 0.0);
+    CHECK(knee_strand_law(k, l0, et, l0, &d1, NULL) == 0.0 && d1 == 0.0, "a strand at its slack length pulls");
+}
+
+/* The strands' generalized force is minus the gradient of their energy
+ * (central differences of the energy computed here), equals J^T of their
+ * force and moment (the outputs ligaments.F, .M), and the Newton Jacobian
+ * equals central differences of the generalized force. */
+static int test_strands(void)
+{
+    KneeParams p;
+    knee_params_default(&p);
+    for (int i = 0; i < KNEE_N_RESTRAINTS; i++) p.restraint[i].stiffness = 0.0;
+    p.ligaments = 1;
+    /* OpenSim JAM's pose at the start of its anterior laxity load (25 deg,
+     * knee_add_r 1.82 deg, knee_rot_r -2.84 deg, t (1.21, 1.05, -1.95) mm) */
+    for (int i = 0; i < KNEE_N_COUPLED; i++) p.coupledRotation[i] = -2.8394 * DEG;
+    p.referenceAdduction = 1.8232 * DEG;
+    p.referenceOffset[0] = 1.2086e-3, p.referenceOffset[1] = 1.0476e-3, p.referenceOffset[2] = -1.9504e-3;
+    const double phi = 25.0 * DEG, v[5] = {0};
+    /* drawn anteriorly, with varus and external rotation: PCL slack, MCL and
+     * LCL strands in toe and linear regions */
+    static const double qs[3][5] = {{6e-3, -1e-3, 0.5e-3, 2 * DEG, -3 * DEG},
+                                    {-4e-3, -2e-3, -1e-3, -3 * DEG, 6 * DEG},
+                                    {1e-3, -3e-3, 2e-3, 1.5 * DEG, 0.5 * DEG}};
+    KneeInputs in;
+    zero_inputs(&in, phi);
+    double r0[3] = {0}, R0[9] = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    for (int a = 0; a < 3; a++) {
+        const double *q = qs[a];
+        double Q[5], J[25], ref[25], rq[3], Rq[9];
+        knee_forces(&p, &in, r0, R0, phi, q, v, Q, J);
+        /* no stencil on a kink: every strand's strain away from 0 and et by
+         * more than the stencil moves it (~2 h / l0 ~ 1e-4) */
+        knee_pose(&p, phi, q, rq, Rq);
+        int engaged = 0;
+        for (int i = 0; i < KNEE_N_LIGAMENTS; i++) {
+            const KneeLigament *g = &KNEE_LIGAMENTS[i];
+            double x[3], d[3];
+            mv3(Rq, g->tibia, x);
+            for (int j = 0; j < 3; j++) d[j] = rq[j] + x[j] - g->femur[j];
+            double e = (sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) - g->slackLength) / g->slackLength;
+            snprintf(g_ctx, sizeof g_ctx, "pose %d strand %s", a, g->name);
+            CHECK(fabs(e) > 2e-4 && fabs(e - g->transitionStrain) > 2e-4, "strain %g at a kink", e);
+            engaged += e > 0.0;
+        }
+        snprintf(g_ctx, sizeof g_ctx, "pose %d", a);
+        CHECK(engaged >= 3, "only %d strands engaged", engaged);
+        const double h = 1e-6;
+        static const double off[4] = {1, -1, 2, -2};
+        for (int kk = 0; kk < 5; kk++) {
+            double o[4][5], E[4], qq[5];
+            for (int s = 0; s < 4; s++) {
+                memcpy(qq, q, sizeof qq);
+                qq[kk] += off[s] * h;
+                knee_forces(&p, &in, r0, R0, phi, qq, v, o[s], NULL);
+                E[s] = strands_energy(&p, phi, qq);
+            }
+            double grad = (8.0 * (E[0] - E[1]) - (E[2] - E[3])) / (12.0 * h);
+            CHECK_CLOSE(Q[kk], -grad, 1e-6, 1e-6);
+            for (int i = 0; i < 5; i++) ref[5 * i + kk] = (8.0 * (o[0][i] - o[1][i]) - (o[2][i] - o[3][i])) / (12.0 * h);
+        }
+        for (int i = 0; i < 5; i++) {
+            double rs = max_abs(ref + 5 * i, 5);
+            CHECK(rs > 0.0, "row %d of the Jacobian is zero", i);
+            for (int j = 0; j < 5; j++) CHECK_CLOSE(J[5 * i + j], ref[5 * i + j], 1e-6, 1e-8 * rs + 1e-6);
+            for (int j = 0; j < i; j++) /* a potential's Hessian is symmetric */
+                CHECK_CLOSE(J[5 * i + j], J[5 * j + i], 1e-9, 1e-9 * rs);
+        }
+        /* the outputs: Q = J^T (ligaments.F, ligaments.M), the energy, the strand forces */
+        KneeModel *m = knee_model_create(&p, &in, NULL, 0);
+        REQUIRE(m);
+        double st[KNEE_STATE_DOUBLES] = {0};
+        memcpy(st, q, 5 * sizeof *q);
+        st[10] = phi;
+        REQUIRE(knee_model_set_state(m, st, NULL, 0) == 0);
+        const KneeOutputs *out = knee_model_outputs(m);
+        double Qf[5], sum = 0.0;
+        knee_generalized_force(&p, phi, q, out->ligamentsF, out->ligamentsM, Qf);
+        for (int i = 0; i < 5; i++) {
+            CHECK_CLOSE(out->restraintQ[i], Q[i], 1e-12, 1e-12);
+            CHECK_CLOSE(Qf[i], Q[i], 1e-12, 1e-12);
+        }
+        CHECK_CLOSE(out->energy, strands_energy(&p, phi, q), 1e-12, 1e-15);
+        for (int i = 0; i < KNEE_N_LIGAMENTS; i++) {
+            const KneeLigament *g = &KNEE_LIGAMENTS[i];
+            CHECK_CLOSE(out->ligamentForce[i],
+                        strand_f(g->stiffness, g->slackLength, g->transitionStrain,
+                                 g->slackLength * (1.0 + out->ligamentStrain[i])),
+                        1e-12, 1e-12);
+            sum += out->ligamentForce[i];
+        }
+        CHECK(sum > 1.0, "strands carry %g N", sum);
+        knee_model_free(m);
+    }
+    /* ligaments = 0: no strand acts */
+    p.ligaments = 0;
+    double Q[5];
+    knee_forces(&p, &in, r0, R0, phi, qs[0], v, Q, NULL);
+    g_ctx[0] = 0;
+    CHECK(max_abs(Q, 5) == 0.0, "strands act with ligaments = 0");
+    return 0;
+}
+
 /* ------------------------------------------------------------------ */
 /* Dynamics */
 
@@ -839,8 +1011,15 @@ static void test_bad_params(void)
         snprintf(name, sizeof name, "%s.toe", rn);
         BAD(restraint[i].toe, NAN, name);
         snprintf(name, sizeof name, "%s.stiffness", rn);
-        BAD(restraint[i].stiffness, 0.0, name);
+        BAD(restraint[i].stiffness, -1.0, name); /* 0 is accepted: the restraint is off */
     }
+    BAD(referenceOffset[1], 0.2, "referenceOffset[2]");
+    BAD(referenceAdduction, NAN, "referenceAdduction");
+    BAD(ligaments, 2, "ligaments");
+    p = d;
+    p.restraint[KNEE_PCL].stiffness = 0.0;
+    p.ligaments = 1;
+    CHECK(knee_params_check(&p, err, sizeof err) == 0, "a restraint off with the strands on rejected: %s", err);
 #undef BAD
     CHECK(knee_params_check(NULL, err, sizeof err) != 0, "NULL parameters accepted");
 }
@@ -1044,6 +1223,8 @@ int main(void)
     test_generalized_forces();
     test_mass_matrix();
     test_jacobian();
+    test_strand_law();
+    test_strands();
     test_free_oscillation();
     test_energy_decay();
     test_static();

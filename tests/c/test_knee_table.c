@@ -39,8 +39,8 @@ int main(void)
     }
     g_ctx[0] = '\0';
     /* Every double or int of both structs is an FMU variable (no padding in
-     * these all-double structs but the int at the end of KneeParams). */
-    CHECK(listed == sizeof(KneeInputs) + offsetof(KneeParams, maxIterations) + sizeof(int),
+     * these all-double structs but the two ints at the end of KneeParams). */
+    CHECK(listed == sizeof(KneeInputs) + offsetof(KneeParams, ligaments) + sizeof(int),
           "%zu bytes of parameters and inputs listed", listed);
     for (i = 0; i < KNEE_N_RESTRAINTS; i++) {
         char name[64];

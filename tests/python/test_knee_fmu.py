@@ -595,7 +595,8 @@ def fix_checksum(data: bytes) -> bytes:
 def layout(data: bytes) -> dict[str, int]:
     """Offsets in a serialized knee state, from the formats documented in
     fmu_instance.c (envelope) and knee_adapter.c (the model's section: flag,
-    54 f64 + 1 i32 parameters, 49 f64 inputs, 12 f64 model state)."""
+    58 f64 + 2 i32 parameters (maxIterations, ligaments), 49 f64 inputs, 12 f64
+    model state)."""
     (token_len,) = struct.unpack_from("<I", data, 36)
     o = {"token": 40}
     o["fmi_state"] = 40 + token_len
@@ -603,8 +604,8 @@ def layout(data: bytes) -> dict[str, int]:
     o["section_size"] = o["time"] + 8
     o["section"] = o["section_size"] + 8
     o["mass"] = o["section"] + 4
-    o["maxIterations"] = o["mass"] + 54 * 8
-    o["flexion_input"] = o["maxIterations"] + 4
+    o["maxIterations"] = o["mass"] + 58 * 8
+    o["flexion_input"] = o["maxIterations"] + 8
     o["model"] = o["flexion_input"] + 49 * 8
     o["end"] = o["model"] + STATE_DOUBLES * 8
     return o
