@@ -41,17 +41,16 @@ class PromError(ValueError):
     """The inputs of a PROM run do not fit together (e.g. fiber counts)."""
 
 
-def _load(specimen_dir):
+def _load(specimen_dir, trajectory=None):
     from .specimen import load_specimen
     from .trajectory import load_trajectory, pose_to_vector
 
     specimen = load_specimen(specimen_dir)
-    trajectory = load_trajectory(specimen)
-    return specimen, trajectory, pose_to_vector
+    return specimen, load_trajectory(specimen, trajectory), pose_to_vector
 
 
 def run_prom(specimen_dir, fmu_path, params=None, progress=None, step=DEFAULT_STEP,
-             logging_on=False):
+             logging_on=False, trajectory=None):
     """Run the PROM of a specimen through an FMU.
 
     specimen_dir: specimen folder (see data/README.md).
@@ -65,6 +64,8 @@ def run_prom(specimen_dir, fmu_path, params=None, progress=None, step=DEFAULT_ST
     progress: optional callable progress(done, total, flexion_deg), called
         after each pose.
     step: communication step (s) used when the trajectory has no times.
+    trajectory: None (the specimen's default trajectory), the name of one of
+        its trajectories, or a trajectory file (aclfiber.trajectory.trajectory_path).
 
     Returns a structured array, one row per pose, fields: ``pose`` (0-based),
     ``time_s``, ``flexion_deg``, every FMU output under its FMI 2 name, then
@@ -76,7 +77,7 @@ def run_prom(specimen_dir, fmu_path, params=None, progress=None, step=DEFAULT_ST
     fiber names, loop timings).
     """
     specimen_dir = Path(specimen_dir)
-    specimen, trajectory, pose_to_vector = _load(specimen_dir)
+    specimen, trajectory, pose_to_vector = _load(specimen_dir, trajectory)
     fmu_path = Path(fmu_path)
     flexion = np.asarray(trajectory.flexion_deg, dtype=float)
     poses = np.asarray(trajectory.tibia_poses, dtype=float)
@@ -152,6 +153,8 @@ def run_prom(specimen_dir, fmu_path, params=None, progress=None, step=DEFAULT_ST
     meta = {
         "specimen": specimen.name,
         "specimen_path": str(specimen_dir.resolve()),
+        "trajectory": trajectory.name,
+        "trajectory_path": str(Path(trajectory.path).resolve()),
         "fiber_names": fiber_names(specimen),
         "fmu": str(fmu_path.resolve()),
         "fmi_version": fmi_version,

@@ -29,4 +29,4 @@ def test_python_example_runs():
     code = re.search(r"```python\n(.*?)```", README.read_text(encoding="utf-8"), re.S).group(1)
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True)
     first = out.stdout.splitlines()[0]
-    assert first == "0 deg: ACL force on the tibia [-15.77  22.46   7.22] N", out.stdout
+    assert first == "0 deg: ACL force on the tibia [-3.73  5.4   1.87] N", out.stdout

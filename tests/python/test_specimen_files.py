@@ -40,8 +40,8 @@ def _edit(number: int, new=None) -> str:
 
 
 FIBER3 = _line_of("fiber PL6 ")   # the third fiber, 9 points
-PL2 = _line_of("fiber PL2 5 ")    # a straight fiber of 5 points
-UNITS = _line_of("units mm")
+PL6_TAIL = GOOD_LINES[FIBER3 - 1].split(" ", 3)[3]  # its REFSTRAIN and properties
+UNITS = _line_of("units m")
 FIBERS = _line_of("fibers 12")
 FIRST_FIBER = _line_of("fiber ")
 END = _line_of("end")
@@ -55,15 +55,20 @@ CASES = {
     "truncated in a line": (GOOD[:GOOD.index("\n", GOOD.index("fiber PL6")) + 8], FIBER3 + 1,
                             "a point takes 3 coordinates"),
     "more fibers declared": (_edit(FIBERS, ["fibers 13"]), END, "fewer fibers than declared: 12 of 13"),
-    "fewer points declared": (_edit(PL2, ["fiber PL2 4 0.01"]), PL2 + 5, "more points than declared (4)"),
-    "numbers in mm under units m": (_edit(UNITS, ["units m"]), FIRST_FIBER, "units of line %d ('units m')" % UNITS),
-    "non-numeric coordinate": (_edit(PL2 + 2, ["-0.3775 -7.6175 six"]), PL2 + 2, "z: 'six' is not a number"),
-    "duplicated point": (_edit(PL2, ["fiber PL2 6 0.01", GOOD_LINES[PL2]]), PL2 + 2,
+    "fewer points declared": (_edit(FIBER3, [f"fiber PL6 8 {PL6_TAIL}"]), FIBER3 + 9,
+                              "more points than declared (8)"),
+    "numbers in m under units mm": (_edit(UNITS, ["units mm"]), FIRST_FIBER,
+                                    "units of line %d ('units mm')" % UNITS),
+    "non-numeric coordinate": (_edit(FIBER3 + 2, ["-0.003 -0.007 six"]), FIBER3 + 2,
+                               "z: 'six' is not a number"),
+    "duplicated point": (_edit(FIBER3, [f"fiber PL6 10 {PL6_TAIL}", GOOD_LINES[FIBER3]]), FIBER3 + 2,
                          "point 2 coincides with the previous one"),
-    "fiber with one point": (_edit(PL2, ["fiber PL2 1 0.01", GOOD_LINES[PL2]])
-                             .replace("\n" + "\n".join(GOOD_LINES[PL2:PL2 + 5]) + "\n",
-                                      "\n" + GOOD_LINES[PL2] + "\n"),
-                             PL2, "number of points: 1 is out of range 2..100000"),
+    "fiber with one point": (_edit(FIBER3, [f"fiber PL6 1 {PL6_TAIL}", GOOD_LINES[FIBER3]])
+                             .replace("\n" + "\n".join(GOOD_LINES[FIBER3:FIBER3 + 9]) + "\n",
+                                      "\n" + GOOD_LINES[FIBER3] + "\n"),
+                             FIBER3, "number of points: 1 is out of range 2..100000"),
+    "bad fiber property": (_edit(FIBER3, [f"fiber PL6 9 {PL6_TAIL} stiffnes 5"]), FIBER3,
+                           "optional KEY VALUE pairs"),
 }
 
 
