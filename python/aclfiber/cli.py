@@ -7,6 +7,7 @@ Each command mirrors a library function:
                        and with --stability drawer.stable_steps
     aclfiber build  -> build.build_fmus
     aclfiber info   -> fmu.variables
+    aclfiber validate -> validate.run_validation + validate.write_outputs
 
 Exit codes: 0 success; 1 the FMU or the build failed (an FMI call returned an
 error status, CMake failed); 2 the input is wrong (bad arguments, missing or
@@ -302,6 +303,40 @@ def cmd_stability(args):
     return EXIT_OK if failed == 0 else EXIT_FAILED
 
 
+def cmd_validate(args):
+    from . import build, validate
+
+    try:
+        import opensim  # noqa: F401
+    except ImportError:
+        raise UsageError("validate compares with OpenSim: pip install opensim==4.6 "
+                         "(or the package's 'opensim' extra)") from None
+    fmu_path = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
+    specimen_dir = _specimen_dir(None)
+    root = build.repo_root()
+    pig_dir = Path(args.pig) if args.pig else (root / "data" / "specimens" / "pig_synthetic"
+                                               if root else None)
+    if pig_dir is None or not pig_dir.is_dir():
+        raise UsageError(f"pig specimen folder not found: {pig_dir}")
+    say = (lambda text: None) if args.quiet else validate.stderr_progress
+    if args.pig_fmu:
+        pig_fmu = Path(args.pig_fmu)
+        if not pig_fmu.exists():
+            raise UsageError(f"FMU not found: {pig_fmu}")
+    else:
+        say(f"building the FMI 2 FMU for {pig_dir.name} (reused if up to date) ...")
+        pig_fmu = build.build_fmu(pig_dir, fmi_version=2, jobs=args.jobs)
+    doc = validate.run_validation(fmu_path, specimen_dir, pig_dir, pig_fmu, quick=args.quick,
+                                  progress=say)
+    out = Path(args.out or ("results/validate-quick" if args.quick else "results/validate"))
+    written = validate.write_outputs(doc, out, plot=not args.no_plots)
+    failed = [c["check"] for c in doc["pig"]["checks"] if not c["pass"]]
+    say(f"wrote {len(written)} files to {out} ({doc['metadata']['wall_s']:.0f} s); "
+        f"Martelli checks: {len(doc['pig']['checks']) - len(failed)} of "
+        f"{len(doc['pig']['checks'])} pass" + (f" (failed: {', '.join(failed)})" if failed else ""))
+    return EXIT_OK
+
+
 def make_parser():
     p = argparse.ArgumentParser(
         prog="aclfiber",
@@ -418,6 +453,32 @@ def make_parser():
                     help="ACL FMU, FMI 2 (default: dist/ACLFiber_fmi2.fmu of the repository)")
     sb.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     sb.set_defaults(func=cmd_stability)
+
+    va = sub.add_parser(
+        "validate", help="compare the fiber model with OpenSim, OpenSim JAM and Martelli 1996",
+        description="Strand by strand against OpenSim 4.6 Blankevoort1991Ligament along every "
+                    "trajectory of the default specimen (2 knots and default knots), the total "
+                    "ACL force against OpenSim JAM's passive flexion, and the synthetic pig's "
+                    "PROM against the findings of Martelli et al. 1996.  Writes report.md, "
+                    "summary.json, CSV data and figures.  Needs the opensim package.")
+    va.add_argument("--quick", action="store_true",
+                    help="subsampled trajectories (well under a minute once the pig FMU is "
+                         "built)")
+    va.add_argument("--out", metavar="DIR",
+                    help="output folder (default results/validate, with --quick "
+                         "results/validate-quick)")
+    va.add_argument("--fmu", metavar="PATH",
+                    help="ACL FMU of the default specimen, FMI 2 (default: "
+                         "dist/ACLFiber_fmi2.fmu of the repository)")
+    va.add_argument("--pig", metavar="DIR",
+                    help="pig specimen folder (default data/specimens/pig_synthetic)")
+    va.add_argument("--pig-fmu", metavar="PATH",
+                    help="FMU for the pig specimen (default: built, or reused when up to date, "
+                         "in build/specimens/<name>)")
+    va.add_argument("--jobs", type=int, default=2, help="parallel build jobs (default 2)")
+    va.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    va.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    va.set_defaults(func=cmd_validate)
 
     bd = sub.add_parser("build", help="build the FMI 2 and FMI 3 FMUs for a specimen",
                         description="Configure and build buildscripts/ with CMake in "
