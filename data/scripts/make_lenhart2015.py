@@ -268,9 +268,23 @@ Positive: the strand is stretched (taut), negative: slack by that much.
 
 {chord_table(spec, rows, states)}
 
-How the fiber model's forces compare with OpenSim's strands and with JAM's
-published total ACL force along these trajectories is measured by `aclfiber
-validate` (results/validate/report.md; summary in docs/validation.md).
+## The fiber model on this specimen
+
+Total ACL force along `passive_flexion`, the FMU at its defaults
+(quasistatic, 20 knots, this specimen's Blankevoort law; `make demo`, column
+`ligament.force` of results/prom/prom.csv at the first pose reaching each
+angle; measured 2026-12-17) next to the total ACL force of JAM's own passive
+flexion simulation of this knee (OpenSim JAM lenhart2015, as quoted in issue
+10):
+
+| flexion | 0 deg (after 0.5 s settling) | 30-60 deg | 67 deg | 82 deg | 90 deg |
+|---|---|---|---|---|---|
+| JAM lenhart2015 (N) | about 55 | 0 | 14 | 95 | 165 |
+| ACLFiber, 20 knots (N) | 54.6 | <= 0.1 | 14.4 | 94.5 | 164.3 |
+
+How the fibers compare strand by strand with OpenSim's own strands along
+these trajectories is measured by `aclfiber validate`
+(results/validate/report.md; summary in docs/validation.md).
 """
 
 
