@@ -95,7 +95,7 @@ def cmd_prom(args):
 
     specimen_dir = _specimen_dir(args.specimen)
     specimen = _load_specimen(specimen_dir)
-    trajectory = load_trajectory(specimen)  # fail before building anything
+    trajectory = load_trajectory(specimen, args.trajectory)  # fail before building anything
     params = _parse_params(args.param)
     is_default = args.specimen is None or (
         build.default_specimen() is not None
@@ -124,7 +124,7 @@ def cmd_prom(args):
     progress = None if args.quiet else _progress(sys.stderr)
     try:
         results = prom.run_prom(specimen_dir, fmu_path, params=params, progress=progress,
-                                step=args.step)
+                                step=args.step, trajectory=trajectory.path)
     except prom.PromError as e:
         raise UsageError(str(e)) from None
     paths = prom.write_results(out, results, specimen)
@@ -366,6 +366,10 @@ def make_parser():
     pr.add_argument("--param", metavar="NAME=VALUE", action="append", default=[],
                     help="set an FMU parameter, e.g. --param stiffness=2e5 --param "
                          "solver=implicit (repeatable; see 'aclfiber info FMU')")
+    pr.add_argument("--trajectory", metavar="NAME|FILE",
+                    help="one of the specimen's trajectories by name (e.g. passive_flexion, "
+                         "anterior_laxity of human_lenhart2015) or a trajectory file (default: "
+                         "the specimen's first)")
     pr.add_argument("--step", type=float, default=0.01, metavar="S",
                     help="communication step in seconds when the trajectory has no times "
                          "(default 0.01)")
