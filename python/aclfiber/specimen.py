@@ -488,21 +488,43 @@ def _num(v: float, lo: float = -math.inf, hi: float = math.inf) -> str:
     return text if back == v and lo < back < hi else repr(v)
 
 
+def _scaled_num(v: float, scale: float) -> str:
+    """The text of a length v (m) in file units of ``scale`` metres: the
+    shortest of 15, 16, 17 significant digits (and the neighbours of the
+    17-digit value) that the reader's float(text) * scale turns back into v
+    exactly, else repr(v / scale).  With scale 1 this is _num(v).  (Judging
+    the text in file units instead, float(text) == v / scale, loses the last
+    bit of a length in mm: 6.6e-05 m written as 0.06600000000000001 reads
+    back as 6.600000000000001e-05, and writing what was read changes the
+    text.)"""
+    v = float(v)
+    if scale == 1.0:
+        return _num(v)
+    x = v * (1.0 / scale)
+    candidates = [f"{x:.15g}", f"{x:.16g}", f"{x:.17g}"]
+    if math.isfinite(x):
+        candidates += [repr(math.nextafter(x, -math.inf)), repr(math.nextafter(x, math.inf))]
+    for text in candidates:
+        back = float(text)
+        if back * scale == v and math.isfinite(back):
+            return "0" if text in ("-0", "-0.0") else text
+    return repr(x)
+
+
 def format_specimen(spec: Specimen, comment: str = "") -> str:
     """Specimen text for ``spec`` (points in metres, written in spec.units).
 
     ``comment`` is written first, each line prefixed with '# '."""
     if spec.units not in UNITS:
         raise ValueError(f"units must be 'mm' or 'm', got {spec.units!r}")
-    k = 1.0 / UNITS[spec.units]
     out: List[str] = [f"# {line}".rstrip() for line in comment.splitlines()]
     out += [f"{MAGIC} {VERSION}", f"name {spec.name}", f"units {spec.units}"]
     for key, T in (("acquisition_pose", spec.acquisition_pose),
                    ("sensor_reference", spec.sensor_reference)):
         T = np.asarray(T, dtype=float)
         if not np.array_equal(T, np.eye(4)):
-            vals = list(T[:3, 3] * k) + list(T[:3, :3].ravel())
-            out.append(key + " " + " ".join(_num(v) for v in vals))
+            out.append(key + " " + " ".join([_scaled_num(v, UNITS[spec.units]) for v in T[:3, 3]]
+                                            + [_num(v) for v in T[:3, :3].ravel()]))
     for pname, value in spec.parameters.items():
         out.append(f"parameter {pname} {_num(value)}")
     out += [f"trajectory {name}" for name in spec.trajectories]
@@ -513,7 +535,7 @@ def format_specimen(spec: Specimen, comment: str = "") -> str:
                         for key, (attr, *_) in FIBER_PROPERTIES.items()
                         if getattr(fb, attr) is not None)
         out.append(f"fiber {fb.name} {len(pts)} {_num(fb.ref_strain, -0.9, 1.0)}{props}")
-        out += [" ".join(_num(c * k) for c in p) for p in pts]
+        out += [" ".join(_scaled_num(c, UNITS[spec.units]) for c in p) for p in pts]
     out.append("end")
     return "\n".join(out) + "\n"
 

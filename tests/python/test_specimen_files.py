@@ -156,9 +156,10 @@ def test_bad_embedded_specimen(unzipped, tmp_path, version):
     md, folder = unzipped[version]
     copy = shutil.copytree(folder, tmp_path / "fmu")
     resource = copy / "resources" / "specimen.txt"
-    resource.write_text(_edit(PL2 + 3, ["3.105 x -12.185"]))
+    # the third point of PL6 (a 9-point fiber) with a non-numeric y
+    resource.write_text(_edit(FIBER3 + 3, ["0.00023 x 0.0077"]))
     slave = Slave(version, md, copy)
     slave.enter_init()
-    _refused(slave, resource, PL2 + 3, "y: 'x' is not a number")
+    _refused(slave, resource, FIBER3 + 3, "y: 'x' is not a number")
     _recovers(slave)
     slave.close()

@@ -86,7 +86,8 @@ def reject(text, line, filename="spec.txt"):
 def test_shipped_specimens_load(folder):
     spec = load_specimen(SPECIMENS / folder)
     traj = load_trajectory(spec)
-    assert spec.name == folder and spec.units == "mm"
+    # human_lenhart2015 keeps OpenSim's metres (its attachments read back bit for bit)
+    assert spec.name == folder and spec.units == {"human_lenhart2015": "m", "pig_synthetic": "mm"}[folder]
     assert spec.path == SPECIMENS / folder / "specimen.txt"
     assert len({f.name for f in spec.fibers}) == len(spec.fibers)
     for fb in spec.fibers:
@@ -98,27 +99,76 @@ def test_shipped_specimens_load(folder):
         assert np.allclose(T[3], [0, 0, 0, 1])
     assert traj.tibia_poses.shape == (len(traj), 4, 4) and traj.flexion_deg.shape == (len(traj),)
     assert abs(np.linalg.norm(traj.tibia_poses[:, :3, 3], axis=1)).max() < 0.1  # m, not mm
-    assert "stiffness" in spec.parameters
+    # a stiffness for every fiber: the whole ligament's, or each fiber's own
+    assert "stiffness" in spec.parameters or all(f.stiffness is not None for f in spec.fibers)
+
+
+JAM = REPO.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
+
+
+def _jam_acl_strands():
+    """{PL1..PL6, AM1..AM6: (femoral point, tibial point, linear_stiffness,
+    slack_length)} read from OpenSim JAM's lenhart2015 model excerpt, directly
+    (not through data/scripts/make_lenhart2015.py)."""
+    import xml.etree.ElementTree as ET
+    root = ET.parse(JAM / "lenhart2015_knee_excerpt.xml").getroot()
+    strands = {}
+    for lig in root.iter("Blankevoort1991Ligament"):
+        m = re.fullmatch(r"ACL(pl|am)(\d)", lig.get("name"))
+        if not m:
+            continue
+        pts = {pp.findtext("socket_parent_frame"): [float(v) for v in pp.findtext("location").split()]
+               for pp in lig.iter("PathPoint")}
+        strands[m.group(1).upper() + m.group(2)] = (
+            pts["/bodyset/femur_distal_r"], pts["/bodyset/tibia_proximal_r"],
+            float(lig.findtext("linear_stiffness")), float(lig.findtext("slack_length")))
+    return strands
 
 
 def test_lenhart_specimen():
+    """The rebuilt default specimen against OpenSim JAM's lenhart2015 itself:
+    12 strands with its attachments to the bit, its stiffness, its slack
+    lengths as rest lengths, Blankevoort with OpenSim's transition strain 0.06
+    and damping 0.003 s x stiffness; its passive flexion as the default
+    trajectory (data/specimens/human_lenhart2015/README.md)."""
+    if not (JAM / "lenhart2015_knee_excerpt.xml").exists():
+        pytest.skip(f"{JAM} missing: no reference to compare with")
     spec = load_specimen(SPECIMENS / "human_lenhart2015")
-    traj = load_trajectory(spec)
-    assert len(spec.fibers) == 12 and len(traj) == 121
-    assert np.array_equal(traj.flexion_deg, np.arange(121.0))
-    assert np.array_equal(spec.acquisition_pose, np.eye(4))
+    jam = _jam_acl_strands()
+    assert len(jam) == 12 and len(spec.fibers) == 12
+    assert sorted(f.name for f in spec.fibers) == sorted(jam)
+    assert spec.units == "m"
+    assert np.array_equal(spec.acquisition_pose, np.eye(4))     # the zero pose
     assert np.array_equal(spec.sensor_reference, np.eye(4))
-    assert np.allclose(traj.tibia_poses[0], np.eye(4), atol=1e-15)
-    # rest lengths: Lenhart's L0 = chord / (1 + e) at the zero pose
-    published = {"PL1": ((-3.84, -0.03, 7.08), (10.14, -20.48, -0.36), 0.03),
-                 "AM1": ((1.17, 3.19, 2.62), (16.44, -20.67, -5.22), -0.14)}
-    by_name = {f.name: f for f in spec.fibers}
-    for name, (F, B, e) in published.items():
-        chord = np.linalg.norm(np.subtract(B, F)) * 1e-3
-        assert by_name[name].rest_length == pytest.approx(chord / (1 + e), abs=1e-12)
-        assert np.allclose(by_name[name].points[[0, -1]] * 1e3, [F, B], atol=1e-12)
-    stiffness = sum(820.0 / f.rest_length for f in spec.fibers)
-    assert spec.parameters["stiffness"] == pytest.approx(stiffness, rel=1e-8)
+    assert spec.parameters == {"axialLaw": 2.0, "transitionStrain": 0.06}
+    assert spec.trajectories == ["passive_flexion", "anterior_laxity", "anterior_laxity_acld"]
+    for fb in spec.fibers:
+        F, B, k, slack = jam[fb.name]
+        assert fb.points[0].tolist() == F and fb.points[-1].tolist() == B, fb.name
+        assert fb.stiffness == k == 820.0
+        assert fb.transition_strain == 0.06
+        assert fb.damping == pytest.approx(0.003 * k, rel=1e-15)          # 2.46
+        assert fb.rest_length == pytest.approx(slack, rel=1e-9), fb.name
+        chord = float(np.linalg.norm(np.subtract(B, F)))
+        if chord >= slack:      # taut at the zero pose: the straight strand of OpenSim
+            assert len(fb.points) == 2 and fb.ref_strain == pytest.approx(chord / slack - 1, rel=1e-12)
+        else:                   # slack: a bow whose curve is as long as the slack length
+            assert len(fb.points) == 9 and abs(fb.ref_strain) < 1e-9
+            assert fb.digitized_length > chord
+
+    # the default trajectory: JAM's passive flexion, row for row
+    traj = load_trajectory(spec)
+    assert traj.name == "passive_flexion"
+    knee = np.loadtxt(JAM / "passive_flexion_knee.csv", delimiter=",", skiprows=1)
+    assert len(traj) == len(knee) == 251
+    assert traj.time_s is not None and np.allclose(traj.time_s, knee[:, 0], rtol=0, atol=1e-12)
+    assert np.allclose(traj.flexion_deg, np.degrees(knee[:, 1]), rtol=0, atol=1e-9)
+    assert traj.flexion_deg[0] == 0 and traj.flexion_deg[-1] == pytest.approx(90.0, abs=1e-4)
+    assert np.allclose(traj.tibia_poses[:, :3, 3], knee[:, 4:7], rtol=0, atol=1e-15)
+    assert np.array_equal(traj.tibia_poses[0], np.eye(4))
+    for name in spec.trajectories:
+        other = load_trajectory(spec, name) if name != "passive_flexion" else traj
+        assert other.name == name and len(other) > 1
 
 
 def test_pig_specimen():
@@ -222,6 +272,36 @@ CASES = {
     "form feed separator": (VALID.replace("1 -5 0.5", "1\f-5 0.5"), 12),
     "parameter name not an identifier": (VALID.replace("parameter mass", "parameter 2mass"), 8),
     "parameter value": (VALID.replace("parameter mass 0.035", "parameter mass 35g"), 8),
+    # optional KEY VALUE pairs on a fiber line (line 14: fiber B)
+    "fiber unknown property": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffnes 5"), 14),
+    "fiber property of another case": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 Damping 5"), 14),
+    "fiber duplicated property": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 damping 1 damping 2"), 14),
+    "fiber duplicated property, other between": (
+        VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 1 damping 2 stiffness 1"), 14),
+    "fiber odd token count": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness"), 14),
+    "fiber four pairs": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 1 damping 1 "
+                                       "transitionStrain 0.1 damping 2"), 14),
+    "fiber stiffness 0": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 0"), 14),
+    "fiber stiffness negative": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness -5"), 14),
+    "fiber stiffness above 1e9": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 1.0000000000000002e9"), 14),
+    "fiber transitionStrain 0": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 transitionStrain 0"), 14),
+    "fiber transitionStrain above 0.5": (
+        VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 transitionStrain 0.5000000000000001"), 14),
+    "fiber damping negative": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 damping -1e-300"), 14),
+    "fiber damping above 1e9": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 damping 1e10"), 14),
+    "fiber property nan": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 damping nan"), 14),
+    "fiber property overflow": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 1e400"), 14),
+    "fiber property not a number": (VALID.replace("fiber B 2 0.02", "fiber B 2 0.02 stiffness 5N"), 14),
+    "fiber property and a bad strain": (VALID.replace("fiber B 2 0.02", "fiber B 2 1 stiffness 0"), 14),
+    # 'trajectory NAME' header lines (line 5: after units)
+    "trajectory without a name": (VALID.replace("units mm", "units mm\ntrajectory"), 5),
+    "trajectory with 2 names": (VALID.replace("units mm", "units mm\ntrajectory a b"), 5),
+    "trajectory name with a slash": (VALID.replace("units mm", "units mm\ntrajectory a/b"), 5),
+    "trajectory name too long": (VALID.replace("units mm", "units mm\ntrajectory " + "t" * 64), 5),
+    "duplicated trajectory": (VALID.replace("units mm", "units mm\ntrajectory a\ntrajectory b\ntrajectory a"), 7),
+    "trajectory after fibers": (VALID.replace("fiber A 3 0", "trajectory late\nfiber A 3 0"), 10),
+    "too many trajectories": (VALID.replace("units mm", "units mm\n" + "\n".join(f"trajectory t{i}" for i in range(65))),
+                              5 + 64),
     "too many parameters": (VALID.replace("fibers 3", "".join(f"parameter p{i} {i}\n" for i in range(255)) + "fibers 3"), 9 + 254),
 }
 
@@ -244,12 +324,43 @@ ACCEPTED = {
     "256 parameters": VALID.replace("fibers 3", "".join(f"parameter p{i} {i}\n" for i in range(254)) + "fibers 3"),
     "non-ASCII in comments": VALID.replace("# straight", "# gerade \u00fc\u00e9"),
     "non-consecutive equal points": VALID.replace("0.5 -10 0", "-1 0 0"),
+    "fiber properties at their bounds": VALID.replace(
+        "fiber B 2 0.02", "fiber B 2 0.02 damping 0 stiffness 1e9 transitionStrain 0.5"),
+    "fiber properties, some": VALID.replace("fiber A 3 0", "fiber A 3 0 transitionStrain 1e-300")
+                                   .replace("fiber C 4 -0.1", "fiber C 4 -0.1\tdamping 1e9  stiffness 4.9e-324"),
+    "64 trajectories": VALID.replace("units mm", "units mm\n" + "\n".join(f"trajectory t{i}" for i in range(64))),
+    "trajectory names of every character": VALID.replace("fibers 3", "trajectory A-z_0.9\ntrajectory "
+                                                         + "T" * 63 + "\nfibers 3"),
 }
 
 
 @pytest.mark.parametrize("case", sorted(ACCEPTED))
 def test_accepted(case):
     parse_specimen(ACCEPTED[case], "ok.txt")
+
+
+def test_fiber_properties_and_trajectories():
+    spec = parse_specimen(ACCEPTED["fiber properties, some"], "p.txt")
+    A, B, C = spec.fibers
+    assert (A.stiffness, A.transition_strain, A.damping) == (None, 1e-300, None)
+    assert (B.stiffness, B.transition_strain, B.damping) == (None, None, None)
+    assert (C.stiffness, C.transition_strain, C.damping) == (5e-324, None, 1e9)
+    spec = parse_specimen(ACCEPTED["fiber properties at their bounds"], "p.txt")
+    assert (spec.fibers[1].stiffness, spec.fibers[1].transition_strain, spec.fibers[1].damping) == (1e9, 0.5, 0.0)
+    spec = parse_specimen(ACCEPTED["trajectory names of every character"], "p.txt")
+    assert spec.trajectories == ["A-z_0.9", "T" * 63]
+    assert parse_specimen(VALID).trajectories == []
+    msg = reject(CASES["fiber odd token count"][0], 14)
+    assert msg.endswith("'fiber' takes NAME NPOINTS REFSTRAIN and optional KEY VALUE pairs "
+                        "(stiffness, transitionStrain, damping), got 4 values"), msg
+    assert "got 11 values" in reject(CASES["fiber four pairs"][0], 14)
+    assert "unknown property 'stiffnes'" in reject(CASES["fiber unknown property"][0], 14)
+    assert "duplicated property 'damping'" in reject(CASES["fiber duplicated property"][0], 14)
+    assert "stiffness 0 is outside (0, 1e9]" in reject(CASES["fiber stiffness 0"][0], 14)
+    assert "is outside (0, 0.5]" in reject(CASES["fiber transitionStrain above 0.5"][0], 14)
+    assert "is outside [0, 1e9]" in reject(CASES["fiber damping negative"][0], 14)
+    assert "duplicated trajectory 'a'" in reject(CASES["duplicated trajectory"][0], 7)
+    assert "more than 64 trajectories" in reject(CASES["too many trajectories"][0], 69)
 
 
 def test_load_errors(tmp_path):
@@ -494,13 +605,23 @@ def test_fuzz_only_specimen_errors():
 # Parity with the C reader
 
 class _CFiber(ctypes.Structure):
+    """AclFiberData of fmu_src/core/acl_specimen.h, field for field."""
     _fields_ = [("name", ctypes.c_char * 64), ("nPoints", ctypes.c_int),
-                ("points", ctypes.POINTER(ctypes.c_double)), ("refStrain", ctypes.c_double)]
+                ("points", ctypes.POINTER(ctypes.c_double)), ("refStrain", ctypes.c_double),
+                ("given", ctypes.c_uint), ("stiffness", ctypes.c_double),
+                ("transitionStrain", ctypes.c_double), ("damping", ctypes.c_double)]
 
 
 class _CSpecimen(ctypes.Structure):
+    """AclSpecimen of fmu_src/core/acl_specimen.h, field for field."""
     _fields_ = [("name", ctypes.c_char * 64), ("nFibers", ctypes.c_int),
-                ("fibers", ctypes.POINTER(_CFiber)), ("acquisitionPose", ctypes.c_double * 12)]
+                ("fibers", ctypes.POINTER(_CFiber)), ("acquisitionPose", ctypes.c_double * 12),
+                ("nTrajectories", ctypes.c_int)]
+
+
+# the ACL_FIBER_* bits of AclFiberData.given -> (C field, Fiber attribute)
+_C_PROPERTIES = {1: ("stiffness", "stiffness"), 2: ("transitionStrain", "transition_strain"),
+                 4: ("damping", "damping")}
 
 
 @pytest.fixture(scope="module")
@@ -531,8 +652,12 @@ def cparser(tmp_path_factory):
         for i in range(spec.nFibers):
             f = spec.fibers[i]
             pts = np.ctypeslib.as_array(f.points, shape=(f.nPoints * 3,)).reshape(-1, 3).copy()
-            fibers.append((f.name.decode(), pts, f.refStrain))
-        result = dict(name=spec.name.decode(), fibers=fibers, pose=list(spec.acquisitionPose))
+            props = {attr: (getattr(f, field) if f.given & bit else None)
+                     for bit, (field, attr) in _C_PROPERTIES.items()}
+            assert f.given & ~7 == 0, f"unknown bits in given: {f.given:#x}"
+            fibers.append((f.name.decode(), pts, f.refStrain, props))
+        result = dict(name=spec.name.decode(), fibers=fibers, pose=list(spec.acquisitionPose),
+                      n_trajectories=spec.nTrajectories)
         lib.acl_specimen_free(ctypes.byref(spec))
         return None, result
     return parse
@@ -553,11 +678,14 @@ def _compare(cparse, data: bytes, label: str):
         return False
     assert c_spec["name"] == py.name
     assert [f[0] for f in c_spec["fibers"]] == [f.name for f in py.fibers]
-    for (name, pts, e), fb in zip(c_spec["fibers"], py.fibers):
+    for (name, pts, e, props), fb in zip(c_spec["fibers"], py.fibers):
         assert np.array_equal(pts, fb.points), f"{label}: points of {name} differ"
         assert e == fb.ref_strain
+        for attr, value in props.items():       # given or not, and the value to the bit
+            assert value == getattr(fb, attr), f"{label}: {name}.{attr}: C {value!r}, Python {getattr(fb, attr)!r}"
     A = py.acquisition_pose
     assert c_spec["pose"] == [*A[:3, 3], *A[:3, :3].ravel()]
+    assert c_spec["n_trajectories"] == len(py.trajectories), label
     return True
 
 
@@ -573,3 +701,19 @@ def test_c_parity_shipped_and_cases(cparser):
 def test_c_parity_fuzz(cparser):
     for k, data in enumerate(fuzz_corpus()):
         _compare(cparser, data, f"mutation {k}")
+
+
+NEW_ERRORS = [c for c in CASES if c.startswith(("fiber ", "trajectory ", "duplicated trajectory",
+                                                "too many trajectories"))]
+
+
+@pytest.mark.parametrize("case", sorted(NEW_ERRORS))
+def test_c_parity_new_errors(cparser, case):
+    """The fiber-property and trajectory errors: both readers refuse at the
+    same line with the same message, word for word."""
+    data = CASES[case][0].encode()
+    c_err, _ = cparser(data)
+    with pytest.raises(SpecimenError) as info:
+        parse_specimen(data, "c.txt")
+    assert c_err == str(info.value)
+    assert c_err.startswith(f"c.txt:{CASES[case][1]}: ")
