@@ -2,7 +2,8 @@
 # Runs a PROM of the default specimen under valgrind memcheck (issue 5): the
 # plain C importer tests/c/prom_driver.c (no Python in the process) loads the
 # FMU binaries of a build with dlopen() and drives
-#   - FMI 3, quasistatic: every pose of the specimen's trajectory.csv (121),
+#   - FMI 3, quasistatic: every pose of the specimen's default trajectory (its
+#     trajectory.csv or trajectories/NAME.csv; 251 for human_lenhart2015),
 #   - FMI 2, implicit solver: STEPS steps, with an FMU state serialized,
 #     deserialized and restored halfway and the rest repeated from it,
 # then terminates and frees everything.  Then the same memcheck over the
@@ -39,8 +40,14 @@ BIN2="$(find "$BUILD/fmi2/binaries" -name 'ACLFiber.so' | head -n 1)"
 BIN3="$(find "$BUILD/fmi3/binaries" -name 'ACLFiber.so' | head -n 1)"
 RESOURCES="$BUILD/generated"    # the specimen.txt the FMUs embed
 SPECIMEN="$(sed -n 's/^SPECIMEN:PATH=//p' "$BUILD/CMakeCache.txt")"
+# The specimen's default trajectory: its trajectory.csv, else trajectories/NAME.csv
+# of its first 'trajectory NAME' line; else the default specimen's passive flexion.
 TRAJECTORY="$SPECIMEN/trajectory.csv"
-[ -f "$TRAJECTORY" ] || TRAJECTORY="$REPO/data/specimens/human_lenhart2015/trajectory.csv"
+if [ ! -f "$TRAJECTORY" ] && [ -f "$SPECIMEN/specimen.txt" ]; then
+    NAME="$(awk '$1 == "trajectory" { print $2; exit }' "$SPECIMEN/specimen.txt")"
+    [ -z "$NAME" ] || TRAJECTORY="$SPECIMEN/trajectories/$NAME.csv"
+fi
+[ -f "$TRAJECTORY" ] || TRAJECTORY="$REPO/data/specimens/human_lenhart2015/trajectories/passive_flexion.csv"
 for f in "$DRIVER" "$BIN2" "$BIN3" "$RESOURCES/specimen.txt" "$TRAJECTORY"; do
     if [ ! -f "$f" ]; then
         echo "valgrind_prom.sh: missing $f (run make fmu)" >&2

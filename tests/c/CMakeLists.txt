@@ -19,7 +19,8 @@ list(APPEND ACLFIBER_C_TESTS
     test_solvers
 )
 
-# test_prom and test_state read data/specimens/human_lenhart2015 from the repository.
+# test_prom and test_state read data/specimens/human_lenhart2015 from the repository
+# (test_prom its trajectories/passive_flexion.csv).
 get_filename_component(ACLFIBER_REPO_DIR ${CMAKE_CURRENT_LIST_DIR}/../.. ABSOLUTE)
 set(test_prom_ARGS ${ACLFIBER_REPO_DIR})
 set(test_state_ARGS ${ACLFIBER_REPO_DIR})
@@ -63,10 +64,23 @@ endforeach()
 if(UNIX)
     find_package(Threads REQUIRED)
     set(ACLFIBER_FMI_BINARIES $<TARGET_FILE:ACLFiber_fmi2> $<TARGET_FILE:ACLFiber_fmi3>)
-    set(ACLFIBER_TRAJECTORY ${ACLFIBER_REPO_DIR}/data/specimens/human_lenhart2015/trajectory.csv)
+    # The specimen's default trajectory: its trajectory.csv, or else
+    # trajectories/NAME.csv of its first 'trajectory NAME' line (data/README.md);
+    # the default specimen's passive flexion otherwise.
+    set(ACLFIBER_TRAJECTORY ${ACLFIBER_REPO_DIR}/data/specimens/human_lenhart2015/trajectories/passive_flexion.csv)
     if(IS_DIRECTORY "${SPECIMEN}" AND EXISTS "${SPECIMEN}/trajectory.csv")
         set(ACLFIBER_TRAJECTORY "${SPECIMEN}/trajectory.csv")
+    elseif(IS_DIRECTORY "${SPECIMEN}" AND EXISTS "${SPECIMEN}/specimen.txt")
+        file(STRINGS "${SPECIMEN}/specimen.txt" _acl_traj_lines REGEX "^[ \t]*trajectory[ \t]+[A-Za-z0-9_.-]+")
+        if(_acl_traj_lines)
+            list(GET _acl_traj_lines 0 _acl_traj_first)
+            string(REGEX REPLACE "^[ \t]*trajectory[ \t]+([A-Za-z0-9_.-]+).*$" "\\1" _acl_traj_name "${_acl_traj_first}")
+            if(EXISTS "${SPECIMEN}/trajectories/${_acl_traj_name}.csv")
+                set(ACLFIBER_TRAJECTORY "${SPECIMEN}/trajectories/${_acl_traj_name}.csv")
+            endif()
+        endif()
     endif()
+    message(STATUS "C FMI tests: trajectory ${ACLFIBER_TRAJECTORY}")
     foreach(test_name test_fmi_api test_fmi_threads prom_driver)
         add_executable(${test_name} ${CMAKE_CURRENT_LIST_DIR}/${test_name}.c)
         target_include_directories(${test_name} PRIVATE ${FMI_HEADERS} ${FMI_DIR} ${ACLFIBER_CORE_DIR}

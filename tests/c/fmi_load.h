@@ -4,7 +4,8 @@
  * <build>/[knee/]fmi<v>/binaries/<platform>) is loaded with dlopen() and its
  * functions are called through the FMI headers' function types, as an
  * importer does; a logger that keeps the messages of one instance; the
- * trajectory of a specimen (trajectory.csv); file URIs.
+ * trajectory of a specimen (trajectory.csv or trajectories/NAME.csv, with an
+ * optional time column); file URIs.
  *
  * Header-only: one program per translation unit, so everything is static. */
 #ifndef ACLFIBER_TESTS_FMI_LOAD_H
@@ -347,8 +348,10 @@ static inline char *path_join(const char *a, const char *b)
 }
 
 /* ------------------------------------------------------------------ */
-/* A specimen's trajectory.csv: a header line, then per row the flexion
- * (deg), x y z (in the specimen's units) and R row-major.  Poses are
+/* A specimen's trajectory (its trajectory.csv, or trajectories/NAME.csv of
+ * its 'trajectory NAME' lines): a header line, then per row an optional time
+ * (s; header "time,flexion_deg,x,y,z,R11,...": strictly increasing), the
+ * flexion (deg), x y z (in the specimen's units) and R row-major.  Poses are
  * returned as FMU inputs (tibia.r in m, then tibia.R), i.e. as they are
  * when the specimen has no sensor_reference and acquisition_pose (checked
  * by the caller's choice of specimen). */
@@ -356,12 +359,15 @@ static inline char *path_join(const char *a, const char *b)
 typedef struct {
     int n;
     double *pose; /* 12 per row */
+    double *time; /* n times (s) if the file has a time column, else NULL */
 } Trajectory;
 
 static inline void trajectory_free(Trajectory *t)
 {
     free(t->pose);
+    free(t->time);
     t->pose = NULL;
+    t->time = NULL;
     t->n = 0;
 }
 
@@ -369,46 +375,64 @@ static inline void trajectory_free(Trajectory *t)
  * (printed) on an unreadable or malformed file. */
 static inline int trajectory_read(const char *path, double scale, int maxRows, Trajectory *t)
 {
+    static const char HEAD[] = "flexion_deg,x,y,z,R11,R12,R13,R21,R22,R23,R31,R32,R33";
     char line[4096];
-    int cap = 0, lineNo = 1;
+    int cap = 0, lineNo = 1, timed = 0;
     FILE *f = fopen(path, "r");
     t->n = 0;
     t->pose = NULL;
-    if (!f || !fgets(line, sizeof line, f) || strncmp(line, "flexion_deg,x,y,z,R11", 21) != 0) {
-        fprintf(stderr, "%s: cannot read a trajectory header\n", path);
+    t->time = NULL;
+    if (f && fgets(line, sizeof line, f)) {
+        line[strcspn(line, "\r\n")] = '\0';
+        timed = strncmp(line, "time,", 5) == 0;
+    }
+    if (!f || strcmp(line + (timed ? 5 : 0), HEAD) != 0) {
+        fprintf(stderr, "%s: cannot read a trajectory header ('%s' or 'time,%s')\n", path, HEAD, HEAD);
         if (f) fclose(f);
         return 1;
     }
+    const int nv = timed ? 14 : 13, o = timed;
     while ((maxRows <= 0 || t->n < maxRows) && fgets(line, sizeof line, f)) {
-        double v[13];
+        double v[14];
         char *s = line, *end;
         int k;
         lineNo++;
-        for (k = 0; k < 13; k++) {
+        for (k = 0; k < nv; k++) {
             v[k] = strtod(s, &end);
             if (end == s || !isfinite(v[k])) break;
             s = end;
-            if (k < 12 && *s++ != ',') break;
+            if (k < nv - 1 && *s++ != ',') break;
         }
-        if (k != 13) {
-            fprintf(stderr, "%s:%d: not 13 comma-separated numbers\n", path, lineNo);
+        if (k != nv || strspn(s, "\r\n") != strlen(s)) {
+            fprintf(stderr, "%s:%d: not %d comma-separated numbers\n", path, lineNo, nv);
+            fclose(f);
+            trajectory_free(t);
+            return 1;
+        }
+        if (timed && t->n > 0 && !(v[0] > t->time[t->n - 1])) {
+            fprintf(stderr, "%s:%d: time %.17g s does not increase\n", path, lineNo, v[0]);
             fclose(f);
             trajectory_free(t);
             return 1;
         }
         if (t->n == cap) {
-            double *p;
+            double *p, *q = NULL;
             cap = cap ? 2 * cap : 128;
             p = (double *)realloc(t->pose, sizeof(double) * 12 * (size_t)cap);
-            if (!p) {
+            if (p) t->pose = p;
+            if (p && timed) {
+                q = (double *)realloc(t->time, sizeof(double) * (size_t)cap);
+                if (q) t->time = q;
+            }
+            if (!p || (timed && !q)) {
                 fclose(f);
                 trajectory_free(t);
                 return 1;
             }
-            t->pose = p;
         }
-        for (k = 0; k < 3; k++) t->pose[12 * t->n + k] = scale * v[1 + k];
-        for (k = 0; k < 9; k++) t->pose[12 * t->n + 3 + k] = v[4 + k];
+        if (timed) t->time[t->n] = v[0];
+        for (k = 0; k < 3; k++) t->pose[12 * t->n + k] = scale * v[o + 1 + k];
+        for (k = 0; k < 9; k++) t->pose[12 * t->n + 3 + k] = v[o + 4 + k];
         t->n++;
     }
     fclose(f);
@@ -450,6 +474,7 @@ static inline double specimen_scale(const char *specimenFile)
 static inline int trajectory_synthetic(int n, Trajectory *t)
 {
     t->n = 0;
+    t->time = NULL;
     t->pose = (double *)calloc(12 * (size_t)n, sizeof(double));
     if (!t->pose) return 1;
     for (int k = 0; k < n; k++) {

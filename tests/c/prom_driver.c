@@ -1,7 +1,8 @@
 /* A plain C importer that drives the ACLFiber FMU binaries through a PROM,
  * for buildscripts/valgrind_prom.sh (memcheck: no Python in the process) and
  * as a ctest (also under the sanitizers):
- *   1. FMI 3, quasistatic: every pose of the specimen's trajectory.csv, one
+ *   1. FMI 3, quasistatic: every pose of the specimen's trajectory (its
+ *      trajectory.csv or trajectories/NAME.csv, optional time column), one
  *      doStep of h = 0.01 s per pose;
  *   2. FMI 2, implicit solver: the first `steps` poses (default 10), an FMU
  *      state got halfway, serialized, deserialized and set back, and the
@@ -10,7 +11,8 @@
  * then terminate and free everything.  Checks: every call returns OK, every
  * output is finite, the quasistatic residual is within the tolerance,
  * femur.F = -tibia.F within N (M-2) tolerance, and at the start pose of the
- * default specimen tibia.F = (-15.77, 22.46, 7.22) N (README).  A specimen
+ * default specimen tibia.F and its straight strands' forces against their
+ * closed form (check_lenhart_start).  A specimen
  * whose trajectory needs its sensor_reference or acquisition_pose gets
  * synthetic flexion poses instead (fmi_load.h).
  *
@@ -57,6 +59,53 @@ static double now(void)
     return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
 }
 
+/* The default specimen at the first pose of its passive flexion, the
+ * identity: its acquisition pose, at which data/specimens/human_lenhart2015's
+ * strands are at their digitized shapes.  Two are straight (2 points), PL2
+ * and PL1, with refStrain e = 0.010001602511609642 and 0.029999123053306986:
+ * each is stretched by exactly e, in Blankevoort's toe region (e < 0.06), so
+ * it carries F = EA e^2 / (2 0.06), EA = 820 N per unit strain (the fiber
+ * lines), along its insertion-to-insertion direction.  The other ten have
+ * refStrain 0 (AM2 2.2e-16) and are curved: their rest length is their
+ * spline's length, longer than the polygon of their knots, so they are
+ * slightly compressed there and carry their buckling loads, ~1e-5 N each
+ * (fiber.force, printed).  Hence tibia.F = the two straight strands' closed
+ * form (computed from specimen.txt's numbers, below) within 1e-3 N (the
+ * README's (-3.73, 5.4, 1.87) N), and their fiber.force within 1e-9
+ * relative of F. */
+static int check_lenhart_start(const Fmi3Api *a, fmi3Instance c, const double F[3], const TestLog *lg)
+{
+    static const double e[2] = {0.010001602511609642, 0.029999123053306986};
+    static const double fem[2][3] = {{-0.0038641, -0.0030479, 0.0072371}, {-0.0038361, -3.0877e-05, 0.0070808}};
+    static const double tib[2][3] = {{0.010071, -0.021322, 0.0039158}, {0.010136, -0.020482, -0.00036186}};
+    static const int index[2] = {4, 5}; /* PL2, PL1: the 5th and 6th fiber lines */
+    fmi3ValueReference vForce = ACL_VR_fiber_force, vStrain = ACL_VR_fiber_strain, vK = ACL_VR_fiber_stiffness;
+    double force[ACL_N_FIBERS], strain[ACL_N_FIBERS], K[ACL_N_FIBERS], expect[3] = {0, 0, 0}, curved = 0.0;
+    if (a->GetFloat64(c, &vForce, 1, force, ACL_N_FIBERS) != fmi3OK ||
+        a->GetFloat64(c, &vStrain, 1, strain, ACL_N_FIBERS) != fmi3OK ||
+        a->GetFloat64(c, &vK, 1, K, ACL_N_FIBERS) != fmi3OK) {
+        CHECK(0, "pose 0: fiber outputs: %s", lg->text);
+        return 1;
+    }
+    for (int i = 0; i < 2; i++) {
+        double d[3], L = 0.0, Fi = 820.0 * e[i] * e[i] / (2.0 * 0.06);
+        for (int k = 0; k < 3; k++) d[k] = fem[i][k] - tib[i][k], L += d[k] * d[k];
+        L = sqrt(L);
+        for (int k = 0; k < 3; k++) expect[k] += Fi * d[k] / L;
+        CHECK(K[index[i]] == 820.0, "fiber %d: fiber.stiffness %.17g, the specimen gives 820", index[i] + 1,
+              K[index[i]]);
+        CHECK_CLOSE(strain[index[i]], e[i], 1e-12, 0.0);
+        CHECK_CLOSE(force[index[i]], Fi, 1e-9, 0.0);
+    }
+    for (int f = 0; f < ACL_N_FIBERS; f++)
+        if (f != index[0] && f != index[1]) curved += fabs(force[f]);
+    for (int k = 0; k < 3; k++) CHECK_CLOSE(F[k], expect[k], 0.0, 1e-3);
+    printf("pose 0: tibia.F = (%.6f, %.6f, %.6f) N, the straight strands' closed form (%.6f, %.6f, %.6f) N; "
+           "sum of the curved strands' |fiber.force| %.3g N\n",
+           F[0], F[1], F[2], expect[0], expect[1], expect[2], curved);
+    return 0;
+}
+
 /* 1. the quasistatic PROM through FMI 3 */
 static int prom_fmi3(const Fmi3Api *a, const char *resources, const Trajectory *tr)
 {
@@ -96,10 +145,8 @@ static int prom_fmi3(const Fmi3Api *a, const char *resources, const Trajectory *
         for (int k = 0; k < 3; k++)
             CHECK(fabs(F[k] + Ff[k]) <= ACL_N_FIBERS * (M - 2) * tol + 1e-9, "pose %d: femur.F[%d] %g, tibia.F %g",
                   p, k + 1, Ff[k], F[k]);
-        if (p == 0 && strcmp(ACL_SPECIMEN_NAME, "human_lenhart2015") == 0) {
-            static const double README_F[3] = {-15.77, 22.46, 7.22};
-            for (int k = 0; k < 3; k++) CHECK_CLOSE(F[k], README_F[k], 0.0, 0.006);
-        }
+        if (p == 0 && strcmp(ACL_SPECIMEN_NAME, "human_lenhart2015") == 0 && ACL_N_FIBERS == 12)
+            bad |= check_lenhart_start(a, c, F, lg);
         if (force > peak) peak = force;
     }
     REQUIRE(a->Terminate(c) == fmi3OK);

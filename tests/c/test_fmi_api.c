@@ -56,6 +56,48 @@
 static const char *g_resources;  /* native path of the resources */
 static char *g_resourceUri;      /* and its file URI */
 static char *g_resourcesCopy;
+static char *g_straight;         /* a specimen of straight fibers (write_straight_specimen) */
+
+#define STRAIGHT_L 0.03 /* m, the length of its fibers */
+
+/* A specimen of the compiled number of fibers, all straight (2 points, along
+ * the femur z axis, STRAIGHT_L long, refStrain 0): exactly at rest at its
+ * acquisition pose, the identity, whatever particlesPerFiber; the rest
+ * lengths of the default specimen's curved strands are their splines'
+ * lengths, so those are not quite at rest there and need Newton iterations
+ * at the start pose.  Set through the `specimen` parameter (the embedded
+ * specimen's `parameter` lines still give the defaults). */
+static char *write_straight_specimen(const char *scratch)
+{
+    char *path = path_join(scratch, "aclfiber_test_straight_specimen.txt");
+    FILE *f = path ? fopen(path, "w") : NULL;
+    if (!f) {
+        free(path);
+        return NULL;
+    }
+    fprintf(f, "aclfiber-specimen 1\nname straight\nunits m\nfibers %d\n", ACL_N_FIBERS);
+    for (int i = 0; i < ACL_N_FIBERS; i++) {
+        double t = 2.0 * 3.14159265358979323846 * i / ACL_N_FIBERS, x = 0.003 * cos(t), y = 0.003 * sin(t);
+        fprintf(f, "fiber S%d 2 0\n%.17g %.17g 0\n%.17g %.17g %.17g\n", i + 1, x, y, x, y, STRAIGHT_L);
+    }
+    fprintf(f, "end\n");
+    if (fclose(f) != 0) {
+        free(path);
+        return NULL;
+    }
+    return path;
+}
+
+/* The whole ligament's force with the straight specimen pulled by d along
+ * its fibers (every fiber straight, strain e = d / STRAIGHT_L): N fibers of
+ * EA = scale stiffness L / N each, the linear law or Blankevoort's. */
+static double straight_force(double d, double scale)
+{
+    double e = d / STRAIGHT_L, EA = scale * ACL_DEFAULT_stiffness * STRAIGHT_L / ACL_N_FIBERS,
+           et = ACL_DEFAULT_transitionStrain;
+    double f = ACL_DEFAULT_axialLaw == 1 ? EA * e : e < et ? EA * e * e / (2.0 * et) : EA * (e - 0.5 * et);
+    return ACL_N_FIBERS * f;
+}
 
 /* REQUIRE for functions returning nothing */
 #define REQUIRE_VOID(cond)                                                              \
@@ -442,10 +484,19 @@ static void fmi2_state_machine(const Fmi2Api *a)
     EXPECT_STATUS(OK, a->EnterInitializationMode(c));
     n = 1;
     EXPECT_STATUS(OK, a->SetInteger(c, &maxIt, 1, &n));
+    /* at rest at the start pose (no iteration needed): straight fibers */
+    s = g_straight;
+    EXPECT_STATUS(OK, a->SetString(c, &parS, 1, &s));
     EXPECT_STATUS(OK, a->ExitInitializationMode(c));
     EXPECT_STATUS(OK, a->GetReal(c, &out, 1, &f0));
-    r = 0.01;
-    EXPECT_STATUS(OK, a->SetReal(c, &in, 1, &r));
+    /* 3 mm of compression: the straight fibers buckle, which one Newton
+     * iteration cannot solve (a shear of straight fibers would be: the
+     * predictor keeps them straight along their new chords) */
+    {
+        fmi2ValueReference inZ = ACL_VR_tibia_r + 2;
+        r = -0.003;
+        EXPECT_STATUS(OK, a->SetReal(c, &inZ, 1, &r));
+    }
     log_clear(&lg);
     EXPECT_STATUS(DISCARD, a->DoStep(c, 0.0, H, fmi2True));
     CHECK(lg.worst == DISCARD && log_has(&lg, "failed"), "discard not logged: %s", lg.text);
@@ -762,12 +813,19 @@ static void fmi3_state_machine(const Fmi3Api *a)
     CHECK(f0 == f1, "force after terminate %g, last step %g", f0, f1);
     EXPECT_STATUS(OK, a->Reset(c));
     EXPECT_ERROR(&lg, "illegal call sequence", a->GetFloat64(c, &out, 1, &f0, 1));
-    /* a discarded step */
+    /* a discarded step, from a start pose at rest (no iteration needed):
+     * straight fibers */
     EXPECT_STATUS(OK, a->EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
     EXPECT_STATUS(OK, a->SetInt32(c, &maxIt, 1, &n, 1));
+    {
+        fmi3ValueReference vSpec = ACL_VR_specimen;
+        fmi3String spec = g_straight;
+        EXPECT_STATUS(OK, a->SetString(c, &vSpec, 1, &spec, 1));
+    }
     EXPECT_STATUS(OK, a->ExitInitializationMode(c));
     EXPECT_STATUS(OK, a->GetFloat64(c, &out, 1, &f0, 1));
-    r3[0] = 0.01;
+    /* 3 mm of compression: the straight fibers buckle (see fmi2_state_machine) */
+    r3[0] = 0.0, r3[1] = 0.0, r3[2] = -0.003;
     EXPECT_STATUS(OK, a->SetFloat64(c, &in, 1, r3, 3));
     EXPECT_STATUS(DISCARD, a->DoStep(c, 0.0, H, fmi3True, &ev, &term, &early, &last));
     CHECK(last == 0.0, "last successful time %g after a discarded step", last);
@@ -777,11 +835,161 @@ static void fmi3_state_machine(const Fmi3Api *a)
     /* FMI 3 has no 'step failed': the FMU is in step mode as before, and a
      * shorter step to a nearer pose (the start pose: one Newton iteration is
      * all maxIterations allows) succeeds */
-    r3[0] = 0.0;
+    r3[2] = 0.0;
     EXPECT_STATUS(OK, a->SetFloat64(c, &in, 1, r3, 3));
     EXPECT_STATUS(OK, a->DoStep(c, 0.0, H / 10, fmi3True, &ev, &term, &early, &last));
     CHECK(last == H / 10 && !term, "after the retry: last %g, terminate %d", last, (int)term);
     EXPECT_STATUS(OK, a->Terminate(c));
+    a->FreeInstance(c);
+}
+
+/* ------------------------------------------------------------------ */
+/* The tunable stiffnessScale: settable in step mode, taking effect at the
+ * next doStep; a fixed parameter still is not.  The straight specimen pulled
+ * by D along its fibers: every fiber straight and stretched by D, so the
+ * ligament force is straight_force(D, scale), and linear in the scale. */
+
+#define D 0.0015 /* m: strain 0.05 */
+
+static void fmi2_tunable(const Fmi2Api *a)
+{
+    TestLog lg;
+    fmi2CallbackFunctions cb;
+    fmi2Component c = inst2(a, "tunable", g_resourceUri, &lg, &cb);
+    fmi2ValueReference vScale = ACL_VR_stiffnessScale, vStiff = ACL_VR_stiffness, vSpec = ACL_VR_specimen,
+                       vOut = ACL_VR_ligament_force, vK = ACL_VR_fiber_stiffness, vF = ACL_VR_fiber_force,
+                       in = ACL_VR_tibia_r + 2;
+    fmi2ValueReference vKs[ACL_N_FIBERS], vFs[ACL_N_FIBERS];
+    fmi2Real d = D, f1 = 0.0, f = 0.0, scale = 0.0, x, K1[ACL_N_FIBERS], K[ACL_N_FIBERS], F1[ACL_N_FIBERS],
+             F[ACL_N_FIBERS];
+    fmi2String spec = g_straight;
+    snprintf(g_ctx, sizeof g_ctx, "fmi2 tunable stiffnessScale");
+    REQUIRE_VOID(c != NULL);
+    for (int i = 0; i < ACL_N_FIBERS; i++) vKs[i] = vK + (unsigned)i, vFs[i] = vF + (unsigned)i;
+    EXPECT_STATUS(OK, a->SetupExperiment(c, fmi2False, 0.0, 0.0, fmi2False, 0.0));
+    EXPECT_STATUS(OK, a->EnterInitializationMode(c));
+    EXPECT_STATUS(OK, a->SetString(c, &vSpec, 1, &spec));
+    EXPECT_STATUS(OK, a->ExitInitializationMode(c));
+    EXPECT_STATUS(OK, a->GetReal(c, &vScale, 1, &scale));
+    CHECK(scale == ACL_DEFAULT_stiffnessScale && scale == 1.0, "stiffnessScale starts at %g", scale);
+    EXPECT_STATUS(OK, a->SetReal(c, &in, 1, &d));
+    EXPECT_STATUS(OK, a->DoStep(c, 0.0, H, fmi2True));
+    EXPECT_STATUS(OK, a->GetReal(c, &vOut, 1, &f1));
+    EXPECT_STATUS(OK, a->GetReal(c, vKs, ACL_N_FIBERS, K1));
+    EXPECT_STATUS(OK, a->GetReal(c, vFs, ACL_N_FIBERS, F1));
+    CHECK_CLOSE(f1, straight_force(D, 1.0), 1e-9, 0.0);
+    for (int i = 0; i < ACL_N_FIBERS; i++)
+        CHECK_CLOSE(K1[i], ACL_DEFAULT_stiffness * STRAIGHT_L / ACL_N_FIBERS, 1e-14, 0.0);
+
+    /* set in step mode: accepted, read back, no effect before the next step */
+    x = 2.5;
+    EXPECT_STATUS(OK, a->SetReal(c, &vScale, 1, &x));
+    EXPECT_STATUS(OK, a->GetReal(c, &vScale, 1, &scale));
+    CHECK(scale == 2.5, "stiffnessScale reads %g after setting 2.5", scale);
+    EXPECT_STATUS(OK, a->GetReal(c, &vOut, 1, &f));
+    EXPECT_STATUS(OK, a->GetReal(c, vKs, ACL_N_FIBERS, K));
+    CHECK(f == f1, "the force changed before the step: %.17g -> %.17g", f1, f);
+    for (int i = 0; i < ACL_N_FIBERS; i++) CHECK(K[i] == K1[i], "fiber %d: fiber.stiffness changed before the step", i + 1);
+    /* a fixed parameter still cannot be set */
+    x = 1e5;
+    EXPECT_ERROR(&lg, "'stiffness' is a fixed parameter", a->SetReal(c, &vStiff, 1, &x));
+    /* the next step, to the same pose: every fiber's EA and force times 2.5 */
+    EXPECT_STATUS(OK, a->DoStep(c, H, H, fmi2True));
+    EXPECT_STATUS(OK, a->GetReal(c, &vOut, 1, &f));
+    EXPECT_STATUS(OK, a->GetReal(c, vKs, ACL_N_FIBERS, K));
+    EXPECT_STATUS(OK, a->GetReal(c, vFs, ACL_N_FIBERS, F));
+    CHECK_CLOSE(f, 2.5 * f1, 1e-12, 0.0);
+    CHECK_CLOSE(f, straight_force(D, 2.5), 1e-9, 0.0);
+    for (int i = 0; i < ACL_N_FIBERS; i++) {
+        CHECK_CLOSE(K[i], 2.5 * K1[i], 1e-15, 0.0);
+        CHECK_CLOSE(F[i], 2.5 * F1[i], 1e-12, 0.0);
+    }
+    EXPECT_STATUS(OK, a->GetReal(c, &vStiff, 1, &x));
+    CHECK(x == ACL_DEFAULT_stiffness, "stiffness %g: the refused set changed it", x);
+
+    /* out of its range (0, 1e3]: the set is taken, the next step refuses it
+     * (FMI 2: stepFailed) and the state is kept */
+    x = -1.0;
+    EXPECT_STATUS(OK, a->SetReal(c, &vScale, 1, &x));
+    log_clear(&lg);
+    EXPECT_STATUS(DISCARD, a->DoStep(c, 2 * H, H, fmi2True));
+    CHECK(log_has(&lg, "stiffnessScale"), "the discard does not name stiffnessScale: %s", lg.text);
+    EXPECT_STATUS(OK, a->GetReal(c, &vOut, 1, &x));
+    CHECK(x == f, "a discarded step changed the force: %.17g -> %.17g", f, x);
+    EXPECT_STATUS(OK, a->Terminate(c));
+    x = 1.0;
+    EXPECT_ERROR(&lg, "illegal call sequence", a->SetReal(c, &vScale, 1, &x)); /* terminated */
+    /* reset: the default back */
+    EXPECT_STATUS(OK, a->Reset(c));
+    CHECK(init2(a, c) == 0, "initialization after reset failed: %s", lg.text);
+    EXPECT_STATUS(OK, a->GetReal(c, &vScale, 1, &scale));
+    CHECK(scale == 1.0, "stiffnessScale %g after reset", scale);
+    EXPECT_STATUS(OK, a->Terminate(c));
+    a->FreeInstance(c);
+}
+
+static void fmi3_tunable(const Fmi3Api *a)
+{
+    TestLog lg;
+    fmi3Instance c = inst3(a, "tunable", ACL_INSTANTIATION_TOKEN, g_resources, &lg);
+    fmi3ValueReference vScale = ACL_VR_stiffnessScale, vStiff = ACL_VR_stiffness, vSpec = ACL_VR_specimen,
+                       vOut = ACL_VR_ligament_force, vK = ACL_VR_fiber_stiffness, vF = ACL_VR_fiber_force,
+                       in = ACL_VR_tibia_r;
+    fmi3Float64 r3[3] = {0.0, 0.0, D}, f1 = 0.0, f = 0.0, scale = 0.0, x, last = -1.0, K1[ACL_N_FIBERS],
+                K[ACL_N_FIBERS], F1[ACL_N_FIBERS], F[ACL_N_FIBERS];
+    fmi3Boolean ev, term, early;
+    fmi3String spec = g_straight;
+    snprintf(g_ctx, sizeof g_ctx, "fmi3 tunable stiffnessScale");
+    REQUIRE_VOID(c != NULL);
+    EXPECT_STATUS(OK, a->EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
+    EXPECT_STATUS(OK, a->SetString(c, &vSpec, 1, &spec, 1));
+    EXPECT_STATUS(OK, a->ExitInitializationMode(c));
+    EXPECT_STATUS(OK, a->SetFloat64(c, &in, 1, r3, 3));
+    EXPECT_STATUS(OK, a->DoStep(c, 0.0, H, fmi3True, &ev, &term, &early, &last));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vOut, 1, &f1, 1));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vK, 1, K1, ACL_N_FIBERS));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vF, 1, F1, ACL_N_FIBERS));
+    CHECK_CLOSE(f1, straight_force(D, 1.0), 1e-9, 0.0);
+
+    x = 0.4;
+    EXPECT_STATUS(OK, a->SetFloat64(c, &vScale, 1, &x, 1));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vScale, 1, &scale, 1));
+    CHECK(scale == 0.4, "stiffnessScale reads %g after setting 0.4", scale);
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vOut, 1, &f, 1));
+    CHECK(f == f1, "the force changed before the step: %.17g -> %.17g", f1, f);
+    x = 1e5;
+    EXPECT_ERROR(&lg, "'stiffness' is a fixed parameter", a->SetFloat64(c, &vStiff, 1, &x, 1));
+    EXPECT_STATUS(OK, a->DoStep(c, H, H, fmi3True, &ev, &term, &early, &last));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vOut, 1, &f, 1));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vK, 1, K, ACL_N_FIBERS));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vF, 1, F, ACL_N_FIBERS));
+    CHECK_CLOSE(f, 0.4 * f1, 1e-12, 0.0);
+    CHECK_CLOSE(f, straight_force(D, 0.4), 1e-9, 0.0);
+    for (int i = 0; i < ACL_N_FIBERS; i++) {
+        CHECK_CLOSE(K[i], 0.4 * K1[i], 1e-15, 0.0);
+        CHECK_CLOSE(F[i], 0.4 * F1[i], 1e-12, 0.0);
+    }
+
+    /* out of range: the step is discarded, the FMU stays in step mode with
+     * its state; a valid scale then steps again */
+    const fmi3Float64 bad[3] = {0.0, 1001.0, NAN};
+    for (int i = 0; i < 3; i++) {
+        x = bad[i];
+        EXPECT_STATUS(OK, a->SetFloat64(c, &vScale, 1, &x, 1));
+        log_clear(&lg);
+        EXPECT_STATUS(DISCARD, a->DoStep(c, 2 * H, H, fmi3True, &ev, &term, &early, &last));
+        CHECK(log_has(&lg, "stiffnessScale"), "scale %g: the discard does not name stiffnessScale: %s", bad[i], lg.text);
+        CHECK(last == 2 * H && !term, "scale %g: last successful time %g, terminate %d", bad[i], last, (int)term);
+        EXPECT_STATUS(OK, a->GetFloat64(c, &vOut, 1, &x, 1));
+        CHECK(x == f, "scale %g: a discarded step changed the force: %.17g -> %.17g", bad[i], f, x);
+    }
+    x = 1.0;
+    EXPECT_STATUS(OK, a->SetFloat64(c, &vScale, 1, &x, 1));
+    EXPECT_STATUS(OK, a->DoStep(c, 2 * H, H, fmi3True, &ev, &term, &early, &last));
+    EXPECT_STATUS(OK, a->GetFloat64(c, &vOut, 1, &f, 1));
+    CHECK_CLOSE(f, f1, 1e-12, 0.0);
+    EXPECT_STATUS(OK, a->Terminate(c));
+    EXPECT_ERROR(&lg, "illegal call sequence", a->SetFloat64(c, &vScale, 1, &x, 1)); /* terminated */
     a->FreeInstance(c);
 }
 
@@ -864,6 +1072,8 @@ int main(int argc, char **argv)
     g_resources = g_resourcesCopy;
     g_resourceUri = file_uri(g_resources);
     REQUIRE(g_resourceUri != NULL);
+    g_straight = write_straight_specimen(argv[1]);
+    REQUIRE(g_straight != NULL);
     REQUIRE(fmi2_load(&acl2, argv[2]) == 0);
     REQUIRE(fmi3_load(&acl3, argv[3]) == 0);
     REQUIRE(fmi2_load(&kn2, argv[4]) == 0);
@@ -880,6 +1090,8 @@ int main(int argc, char **argv)
     fmi3_null_instance(&acl3);
     fmi3_values(&acl3);
     fmi3_state_machine(&acl3);
+    fmi2_tunable(&acl2);
+    fmi3_tunable(&acl3);
     knee2(&kn2);
     knee3(&kn3);
     fmi2_null_instance(&kn2);
@@ -890,6 +1102,8 @@ int main(int argc, char **argv)
     fmi_unload(acl3.lib);
     fmi_unload(kn2.lib);
     fmi_unload(kn3.lib);
+    remove(g_straight);
+    free(g_straight);
     free(g_resourceUri);
     free(g_resourcesCopy);
     return check_finish();

@@ -1,6 +1,7 @@
 /* Several instances of the ACLFiber FMU at once (issue 5): K = 4 runs, each
  * with other parameters (solver, FMI version, stiffness, axial law), through
- * the first poses of the default specimen's PROM (trajectory.csv), h = 0.01 s
+ * the first poses of the default specimen's PROM (its default trajectory,
+ * trajectories/passive_flexion.csv), h = 0.01 s
  * per pose.  Every output value after initialization and after every step
  * must be bit for bit the same
  *   - when the K runs are made one after another (the reference),

@@ -501,48 +501,79 @@ static void test_buckling(void)
 
 typedef struct {
     int N, M;
-    double d0[NF][MK], phi0[NF][MK], kb[NF][MK], lambda;
+    double d0[NF][MK], phi0[NF][MK], kb[NF][MK], lambda[NF], et[NF];
     AclParams p;
 } RestState;
 
-/* Rest lengths and angles, from the knots the model starts from: the
- * digitized points resampled (spline.h; the model's definition of its
- * acquisition knots).  Cross-check through the API: a second model with
- * refStrain 0 created at the acquisition pose is at rest there, so it keeps
- * those knots (up to the rounding of its predictor, which rescales every
- * curved fiber to its rest length by bisection: ~1e-16 m). */
+/* Rest lengths, stiffnesses and angles of the model's definition: a fiber's
+ * rest length is its digitized curve's length (the spline through its points,
+ * spline.h) over 1 + refStrain, at any resolution, shared equally by its M-1
+ * segments; its EA is the specimen's stiffness or else the whole-ligament
+ * stiffness L0 / N, and each segment has lambda = stiffnessScale EA / d0; the
+ * rest angles are those of the knots the model starts from, the digitized
+ * points resampled (spline.h).  The energy and insertion forces recomputed
+ * from these (recompute_fiber) must equal the model's to rounding, which
+ * checks each segment's rest length, not only their sum.
+ *
+ * Cross-checks through the API: the model's own rest lengths, fiberLength /
+ * (1 + fiberStrain), equal these; and a model of the fibers' chords (straight
+ * fibers, refStrain 0) created at the acquisition pose is exactly at rest
+ * there, so it keeps its resampled knots (up to the rounding of its predictor,
+ * ~1e-16 m).  A curved fiber is not at rest at the acquisition pose any more:
+ * its resampled polygon is shorter than the spline. */
 static int rest_state(const Spec *sp, const AclParams *p, RestState *rs)
 {
     rs->N = sp->s.nFibers;
     rs->M = p->particlesPerFiber;
     rs->p = *p;
-    rs->lambda = p->stiffness * (rs->M - 1) / rs->N;
     snprintf(g_ctx, sizeof g_ctx, "rest state");
-    Spec *zero = spec_transformed(sp, (const double[12]){0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1});
-    for (int f = 0; f < zero->s.nFibers; f++) zero->f[f].refStrain = 0.0;
-    AclModel *m = create(zero, p, sp->s.acquisitionPose);
+    Spec *chords = spec_new(sp->s.nFibers);
+    memcpy(chords->s.acquisitionPose, sp->s.acquisitionPose, sizeof chords->s.acquisitionPose);
     for (int f = 0; f < rs->N; f++) {
+        const double *q = sp->f[f].points;
+        const int n = sp->f[f].nPoints;
+        double ends[6] = {q[0], q[1], q[2], q[3 * (n - 1)], q[3 * (n - 1) + 1], q[3 * (n - 1) + 2]};
+        spec_points(chords, f, ends, 2, 0.0);
+    }
+    AclModel *mc = create(chords, p, sp->s.acquisitionPose);
+    AclModel *m = create(sp, p, sp->s.acquisitionPose);
+    for (int f = 0; f < rs->N; f++) {
+        const AclFiberData *fd = &sp->f[f];
         double x[3 * MK];
-        if (acl_spline_resample(sp->f[f].points, sp->f[f].nPoints, rs->M, x)) {
+        if (acl_spline_resample(fd->points, fd->nPoints, rs->M, x)) {
             CHECK(0, "acl_spline_resample failed for fiber %d", f);
             acl_model_free(m);
-            free(zero);
+            acl_model_free(mc);
+            free(chords);
             return 1;
         }
-        if (m) {
-            const double *y = acl_model_knots(m, f);
-            double w = 0.0;
-            for (int i = 0; i < 3 * rs->M; i++) w = fmax(w, fabs(x[i] - y[i]));
-            CHECK(w <= 1e-13 * 0.03, "fiber %d: model at rest moved its knots by %.3g m", f, w);
-        }
-        for (int j = 0; j < rs->M - 1; j++) rs->d0[f][j] = dist3(x + 3 * j, x + 3 * (j + 1)) / (1.0 + sp->f[f].refStrain);
+        double rest = acl_spline_length(fd->points, fd->nPoints) / (1.0 + fd->refStrain);
+        double ea = fd->given & ACL_FIBER_STIFFNESS ? fd->stiffness : p->stiffness * rest / rs->N;
+        for (int j = 0; j < rs->M - 1; j++) rs->d0[f][j] = rest / (rs->M - 1);
+        rs->lambda[f] = p->stiffnessScale * ea / rs->d0[f][0];
+        rs->et[f] = fd->given & ACL_FIBER_TRANSITION_STRAIN ? fd->transitionStrain : p->transitionStrain;
         for (int j = 1; j < rs->M - 1; j++) {
             rs->phi0[f][j] = acl_bend_angle(x + 3 * (j - 1), x + 3 * j, x + 3 * (j + 1));
-            rs->kb[f][j] = p->bendingStiffness / (0.5 * (rs->d0[f][j - 1] + rs->d0[f][j]));
+            rs->kb[f][j] = p->bendingStiffness / rs->d0[f][j];
+        }
+        if (m) {
+            const AclOutputs *o = acl_model_outputs(m);
+            CHECK_CLOSE(o->fiberLength[f] / (1.0 + o->fiberStrain[f]), rest, 1e-14, 0.0);
+            CHECK_CLOSE(o->fiberStiffness[f], p->stiffnessScale * ea, 1e-15, 0.0);
+        }
+        if (mc) {
+            double xc[3 * MK], w = 0.0;
+            const double *y = acl_model_knots(mc, f);
+            acl_spline_resample(chords->f[f].points, 2, rs->M, xc);
+            for (int i = 0; i < 3 * rs->M; i++) w = fmax(w, fabs(xc[i] - y[i]));
+            CHECK(w <= 1e-13 * 0.03, "fiber %d: straight model at rest moved its knots by %.3g m", f, w);
+            CHECK(fabs(acl_model_outputs(mc)->fiberForce[f]) <= 1e-12 * p->stiffness * 0.03,
+                  "fiber %d: straight model at rest carries %.3g N", f, acl_model_outputs(mc)->fiberForce[f]);
         }
     }
     acl_model_free(m);
-    free(zero);
+    acl_model_free(mc);
+    free(chords);
     return 0;
 }
 
@@ -552,7 +583,7 @@ static double recompute_fiber(const RestState *rs, const double *x, int f, doubl
 {
     const int M = rs->M;
     double E = 0.0, g[9], fb[3];
-    AclAxial ax = {rs->p.axialLaw, rs->lambda, 0.0, rs->p.transitionStrain, rs->M > 2};
+    AclAxial ax = {rs->p.axialLaw, rs->lambda[f], 0.0, rs->et[f], rs->M > 2};
     for (int k = 0; k < 3; k++) Ff[k] = Ft[k] = 0.0;
     for (int s = 0; s < M - 1; s++) {
         ax.d0 = rs->d0[f][s];
@@ -772,7 +803,7 @@ static void test_trajectory_and_invariance(const char *label, const double e0[NF
                     double ff[3], ft[3], arm[3], mo[3];
                     E += recompute_fiber(&rs, x, f, ff, ft);
                     /* the last axial connector's tension */
-                    AclAxial ax = {p.axialLaw, rs.lambda, rs.d0[f][MK - 2], p.transitionStrain, MK > 2};
+                    AclAxial ax = {p.axialLaw, rs.lambda[f], rs.d0[f][MK - 2], rs.et[f], MK > 2};
                     double e, t, dfdd;
                     acl_axial_eval(&ax, dist3(x + 3 * (MK - 1), x + 3 * (MK - 2)), &e, &t, &dfdd);
                     CHECK_CLOSE(o->fiberForce[f], t, 1e-12, 1e-14 * fs);
@@ -819,6 +850,305 @@ static void test_trajectory_and_invariance(const char *label, const double e0[NF
     acl_model_free(mg);
     free(sp);
     free(sg);
+}
+
+/* ------------------------------------------------------------------ */
+/* 10. Rest lengths at any resolution; per-fiber stiffness; stiffnessScale */
+
+/* Length of the natural cubic spline through n points with cumulative chord
+ * parameter (spline.h's definition), computed here independently of
+ * spline.c: second derivatives from the tridiagonal system, the speed
+ * |x'(t)| integrated by composite Simpson (error ~1e-15 relative here). */
+static double spline_length_here(const double *pts, int n)
+{
+    double t[MAXPTS], h[MAXPTS], Mk[3][MAXPTS], c[MAXPTS], d[3][MAXPTS];
+    t[0] = 0.0;
+    for (int i = 0; i + 1 < n; i++) h[i] = dist3(pts + 3 * i, pts + 3 * (i + 1)), t[i + 1] = t[i] + h[i];
+    for (int k = 0; k < 3; k++) {
+        /* Thomas algorithm on the interior unknowns 1..n-2, M_0 = M_{n-1} = 0 */
+        Mk[k][0] = Mk[k][n - 1] = 0.0;
+        for (int i = 1; i + 1 < n; i++) {
+            double a = h[i - 1], b = 2.0 * (h[i - 1] + h[i]), cc = h[i];
+            double r = 6.0 * ((pts[3 * (i + 1) + k] - pts[3 * i + k]) / h[i] - (pts[3 * i + k] - pts[3 * (i - 1) + k]) / h[i - 1]);
+            if (i > 1) b -= a * c[i - 1], r -= a * d[k][i - 1];
+            c[i] = cc / b;
+            d[k][i] = r / b;
+        }
+        for (int i = n - 2; i >= 1; i--) Mk[k][i] = d[k][i] - (i + 1 < n - 1 ? c[i] * Mk[k][i + 1] : 0.0);
+    }
+    double L = 0.0;
+    const int S = 2000; /* Simpson panels per spline piece */
+    for (int i = 0; i + 1 < n; i++) {
+        double sum = 0.0;
+        for (int q = 0; q <= 2 * S; q++) {
+            double u = h[i] * q / (2.0 * S), v = h[i] - u, dx[3];
+            for (int k = 0; k < 3; k++)
+                dx[k] = -Mk[k][i] * v * v / (2.0 * h[i]) + Mk[k][i + 1] * u * u / (2.0 * h[i]) +
+                        (pts[3 * (i + 1) + k] - pts[3 * i + k]) / h[i] - (Mk[k][i + 1] - Mk[k][i]) * h[i] / 6.0;
+            sum += (q == 0 || q == 2 * S ? 1.0 : (q % 2 ? 4.0 : 2.0)) * norm3(dx);
+        }
+        L += sum * h[i] / (6.0 * S);
+    }
+    return L;
+}
+
+/* A fiber's rest length is its digitized curve's length / (1 + refStrain)
+ * whatever particlesPerFiber: the model's rest length, fiberLength / (1 +
+ * fiberStrain), is the same at 2, 5 and 20 knots and equals the spline's
+ * length (computed here) over 1 + refStrain.  The resampled polygon is
+ * shorter than the spline, so a curved fiber with refStrain 0 is (slightly)
+ * compressed at the acquisition pose; with 2 knots it is the straight strand
+ * between the insertions, whose force is then EA (chord - L0) / L0 exactly
+ * (linear law), EA = stiffness L0 / N. */
+static void test_rest_length_resolution(void)
+{
+    Spec *sp = curved_specimen(MIXED);
+    const int Ms[3] = {2, 5, 20};
+    double rest[3][NF];
+    for (int im = 0; im < 3; im++) {
+        snprintf(g_ctx, sizeof g_ctx, "rest length, M = %d", Ms[im]);
+        AclParams p;
+        acl_params_default(&p);
+        p.particlesPerFiber = Ms[im];
+        p.tolerance = 1e-9;
+        AclModel *m = create(sp, &p, sp->s.acquisitionPose);
+        if (!m) {
+            for (int f = 0; f < NF; f++) rest[im][f] = NAN;
+            continue;
+        }
+        const AclOutputs *o = acl_model_outputs(m);
+        for (int f = 0; f < NF; f++) {
+            const AclFiberData *fd = &sp->f[f];
+            double S = spline_length_here(fd->points, fd->nPoints), L0 = S / (1.0 + fd->refStrain);
+            /* spline.c's length: quadrature to ~1e-13 relative */
+            CHECK_CLOSE(acl_spline_length(fd->points, fd->nPoints), S, 1e-12, 0.0);
+            rest[im][f] = o->fiberLength[f] / (1.0 + o->fiberStrain[f]);
+            CHECK_CLOSE(rest[im][f], L0, 1e-12, 0.0);
+            CHECK_CLOSE(o->fiberStiffness[f], p.stiffness * L0 / NF, 1e-12, 0.0);
+            /* the resampled polygon is shorter than the spline */
+            double x[3 * MK], poly = 0.0;
+            if (acl_spline_resample(fd->points, fd->nPoints, Ms[im], x) == 0)
+                for (int j = 0; j + 1 < Ms[im]; j++) poly += dist3(x + 3 * j, x + 3 * (j + 1));
+            CHECK(poly < S * (1.0 - 1e-6), "fiber %d: polygon %.17g not shorter than the spline %.17g", f, poly, S);
+            if (Ms[im] == 2) {
+                const double *y = acl_model_knots(m, f);
+                double chord = dist3(y, y + 3), ea = p.stiffness * L0 / NF;
+                CHECK_CLOSE(chord, poly, 1e-15, 0.0); /* no free knot: the insertions */
+                CHECK_CLOSE(o->fiberStrain[f], chord / L0 - 1.0, 1e-12, 1e-15);
+                CHECK_CLOSE(o->fiberForce[f], ea * (chord - L0) / L0, 1e-12, 1e-12 * ea * 1e-3);
+            }
+        }
+        acl_model_free(m);
+    }
+    snprintf(g_ctx, sizeof g_ctx, "rest length independent of particlesPerFiber");
+    for (int f = 0; f < NF; f++) {
+        CHECK_CLOSE(rest[1][f], rest[0][f], 1e-14, 0.0);
+        CHECK_CLOSE(rest[2][f], rest[0][f], 1e-14, 0.0);
+    }
+    free(sp);
+}
+
+/* Per-fiber properties (AclFiberData.given): a fiber's EA is its specimen
+ * stiffness, or else the whole-ligament stiffness L0 / N; every segment has
+ * lambda d0 = EA, so a fiber's tension is EA times its strain whatever its
+ * knot count: checked with 2 knots on curved fibers (the straight strand
+ * between the insertions: F = EA e, e = chord / L0 - 1, placed here from the
+ * pose) for the linear law and Blankevoort's closed form with each fiber's
+ * transition strain, and with 2, 5 and 20 knots on a straight fiber pulled
+ * along its axis (M - 1 equal springs of stiffness EA / d0 in series). */
+static Spec *per_fiber_specimen(void)
+{
+    Spec *sp = curved_specimen(TAUT);
+    sp->f[0].given = ACL_FIBER_STIFFNESS, sp->f[0].stiffness = 820.0;
+    sp->f[1].given = ACL_FIBER_STIFFNESS | ACL_FIBER_TRANSITION_STRAIN, sp->f[1].stiffness = 1500.0;
+    sp->f[1].transitionStrain = 0.03;
+    sp->f[3].given = ACL_FIBER_TRANSITION_STRAIN, sp->f[3].transitionStrain = 0.1;
+    sp->f[4].given = ACL_FIBER_STIFFNESS | ACL_FIBER_DAMPING, sp->f[4].stiffness = 2.5e4, sp->f[4].damping = 3.0;
+    /* fiber 2 has none: the whole-ligament parameters */
+    return sp;
+}
+
+/* The expected 2-knot tension and energy of fiber f at pose P (acquisition
+ * pose identity): strain of the chord from the femoral insertion to the
+ * posed tibial one. */
+static void two_knot_expected(const Spec *sp, const AclParams *p, int f, const double P[12], double *F,
+                              double *E, double *EA)
+{
+    const AclFiberData *fd = &sp->f[f];
+    double L0 = spline_length_here(fd->points, fd->nPoints) / (1.0 + fd->refStrain), tib[3];
+    double ea = p->stiffnessScale * (fd->given & ACL_FIBER_STIFFNESS ? fd->stiffness : p->stiffness * L0 / sp->s.nFibers);
+    double et = fd->given & ACL_FIBER_TRANSITION_STRAIN ? fd->transitionStrain : p->transitionStrain;
+    pose_apply(P, fd->points + 3 * (fd->nPoints - 1), tib);
+    double e = dist3(fd->points, tib) / L0 - 1.0;
+    if (p->axialLaw == ACL_AXIAL_LINEAR) {
+        *F = ea * e;
+        *E = 0.5 * ea * L0 * e * e;
+    } else if (e <= 0.0) { /* a single segment cannot buckle: nothing in compression */
+        *F = *E = 0.0;
+    } else if (e < et) {
+        *F = ea * e * e / (2.0 * et);
+        *E = L0 * ea * e * e * e / (6.0 * et);
+    } else {
+        *F = ea * (e - 0.5 * et);
+        *E = L0 * ea * (et * et / 24.0 + 0.5 * (e - 0.5 * et) * (e - 0.5 * et));
+    }
+    *EA = ea;
+}
+
+static void test_per_fiber_stiffness(void)
+{
+    Spec *sp = per_fiber_specimen();
+    for (int law = ACL_AXIAL_LINEAR; law <= ACL_AXIAL_BLANKEVOORT; law++) {
+        AclParams p;
+        acl_params_default(&p);
+        p.particlesPerFiber = 2;
+        p.axialLaw = law;
+        int regimes[3] = {0, 0, 0}; /* compressed, toe, linear (Blankevoort) */
+        AclModel *m = NULL;
+        for (int k = 0; k < 8; k++) {
+            snprintf(g_ctx, sizeof g_ctx, "per-fiber stiffness, 2 knots, %s, pose %d",
+                     law == ACL_AXIAL_LINEAR ? "linear" : "Blankevoort", k);
+            /* from 1.5 mm closer to 3.5 mm farther along the fibers' mean direction */
+            double P[12];
+            trajectory_pose(k, P);
+            P[2] += 0.0005 * (k - 3);
+            if (k == 0) m = create(sp, &p, P);
+            else if (m && step(m, P, 0.0)) break;
+            if (!m) break;
+            const AclOutputs *o = acl_model_outputs(m);
+            double Etot = 0.0, fs = 0.0;
+            for (int f = 0; f < NF; f++) {
+                double F, E, EA;
+                two_knot_expected(sp, &p, f, P, &F, &E, &EA);
+                CHECK_CLOSE(o->fiberStiffness[f], EA, 1e-12, 0.0);
+                CHECK_CLOSE(o->fiberForce[f], F, 1e-10, 1e-12 * EA);
+                Etot += E;
+                fs = fmax(fs, EA);
+                double et = sp->f[f].given & ACL_FIBER_TRANSITION_STRAIN ? sp->f[f].transitionStrain : p.transitionStrain;
+                double e = o->fiberStrain[f];
+                regimes[e <= 0.0 ? 0 : e < et ? 1 : 2]++;
+            }
+            CHECK_CLOSE(o->energy, Etot, 1e-10, 1e-15 * fs);
+        }
+        snprintf(g_ctx, sizeof g_ctx, "per-fiber stiffness, 2 knots, %s", law == ACL_AXIAL_LINEAR ? "linear" : "Blankevoort");
+        CHECK(regimes[0] > 0 && regimes[1] > 0 && regimes[2] > 0,
+              "the poses should give compressed (%d), toe (%d) and linear (%d) strains", regimes[0], regimes[1],
+              regimes[2]);
+        if (m) {
+            const AclOutputs *o = acl_model_outputs(m);
+            CHECK(o->fiberStiffness[0] == 820.0 && o->fiberStiffness[1] == 1500.0 && o->fiberStiffness[4] == 2.5e4,
+                  "given stiffnesses: %.17g %.17g %.17g", o->fiberStiffness[0], o->fiberStiffness[1], o->fiberStiffness[4]);
+        }
+        acl_model_free(m);
+    }
+
+    /* a straight fiber of given stiffness pulled by delta: F = EA delta / L0
+     * at any number of knots (uneven digitized points, equal segments) */
+    const double a[3] = {0.001, 0.002, -0.001}, L0 = 0.03, delta = 0.0007, EA = 820.0, e0 = 0.02;
+    double u[3] = {0.3, -0.1, 1.0};
+    unit3(u);
+    const int Ms[3] = {2, 5, 20};
+    for (int im = 0; im < 3; im++) {
+        snprintf(g_ctx, sizeof g_ctx, "per-fiber stiffness, straight fiber, M = %d", Ms[im]);
+        Spec *s1 = spec_new(1);
+        double pts[3 * MAXPTS];
+        straight_points(a, u, L0, 5, pts);
+        spec_points(s1, 0, pts, 5, e0);
+        s1->f[0].given = ACL_FIBER_STIFFNESS;
+        s1->f[0].stiffness = EA;
+        AclParams p;
+        acl_params_default(&p);
+        p.particlesPerFiber = Ms[im];
+        p.stiffness = 1e6; /* not this fiber's */
+        p.tolerance = 1e-10;
+        double pose[12];
+        pose_identity(pose);
+        for (int k = 0; k < 3; k++) pose[k] = delta * u[k];
+        AclModel *m = create(s1, &p, pose);
+        if (m) {
+            const AclOutputs *o = acl_model_outputs(m);
+            double rest = L0 / (1.0 + e0), e = (L0 + delta) / rest - 1.0;
+            CHECK_CLOSE(o->fiberStiffness[0], EA, 0.0, 0.0);
+            CHECK_CLOSE(o->fiberStrain[0], e, 1e-12, 0.0);
+            CHECK_CLOSE(o->fiberForce[0], EA * e, 1e-10, 0.0);
+            CHECK_CLOSE(o->ligamentForce, EA * e, 1e-10, 0.0);
+            CHECK_CLOSE(o->energy, 0.5 * EA * rest * e * e, 1e-10, 0.0);
+            acl_model_free(m);
+        }
+        free(s1);
+    }
+    free(sp);
+}
+
+/* acl_model_set_stiffness_scale: every fiber's EA, the fiberStiffness output
+ * and (2 knots, at a fixed pose) every tension scale with it linearly from
+ * the next step on; a value outside (0, 1e3] is refused with a message and
+ * changes nothing. */
+static void test_stiffness_scale(void)
+{
+    Spec *sp = per_fiber_specimen();
+    for (int law = ACL_AXIAL_LINEAR; law <= ACL_AXIAL_BLANKEVOORT; law++) {
+        const char *ln = law == ACL_AXIAL_LINEAR ? "linear" : "Blankevoort";
+        snprintf(g_ctx, sizeof g_ctx, "stiffnessScale, %s", ln);
+        AclParams p;
+        acl_params_default(&p);
+        p.particlesPerFiber = 2;
+        p.axialLaw = law;
+        double P[12];
+        trajectory_pose(5, P);
+        P[2] += 0.001; /* every fiber taut */
+        AclModel *m = create(sp, &p, P);
+        if (!m) continue;
+        const AclOutputs *o = acl_model_outputs(m);
+        double F1[NF], K1[NF], E1 = o->energy, L1 = o->ligamentForce;
+        for (int f = 0; f < NF; f++) {
+            F1[f] = o->fiberForce[f], K1[f] = o->fiberStiffness[f];
+            CHECK(F1[f] > 0.1, "fiber %d not taut: %.3g N", f, F1[f]);
+        }
+        char err[512];
+        const double scales[] = {0.5, 2.5, 1e3, 1e-6, 1.0};
+        for (size_t i = 0; i < sizeof scales / sizeof scales[0]; i++) {
+            double sc = scales[i];
+            snprintf(g_ctx, sizeof g_ctx, "stiffnessScale %g, %s", sc, ln);
+            err[0] = '\0';
+            CHECK(acl_model_set_stiffness_scale(m, sc, err, sizeof err) == 0, "refused: %s", err);
+            CHECK(acl_model_params(m)->stiffnessScale == sc, "params say %g", acl_model_params(m)->stiffnessScale);
+            if (step(m, P, 0.0)) continue;
+            for (int f = 0; f < NF; f++) {
+                CHECK_CLOSE(o->fiberStiffness[f], sc * K1[f], 1e-15, 0.0);
+                CHECK_CLOSE(o->fiberForce[f], sc * F1[f], 1e-13, 0.0);
+                double F, E, EA;
+                AclParams ps = p;
+                ps.stiffnessScale = sc;
+                two_knot_expected(sp, &ps, f, P, &F, &E, &EA);
+                CHECK_CLOSE(o->fiberForce[f], F, 1e-10, 0.0);
+            }
+            CHECK_CLOSE(o->energy, sc * E1, 1e-13, 0.0);
+            CHECK_CLOSE(o->ligamentForce, sc * L1, 1e-13, 0.0);
+        }
+        /* refused: nothing changes, at once or at the next step */
+        const double bad[] = {0.0, -1.0, nextafter(1e3, INFINITY), 1e4, NAN, INFINITY, -INFINITY};
+        CHECK(acl_model_set_stiffness_scale(m, 2.0, err, sizeof err) == 0 && step(m, P, 0.0) == 0, "scale 2: %s", err);
+        double F2[NF], K2[NF];
+        for (int f = 0; f < NF; f++) F2[f] = o->fiberForce[f], K2[f] = o->fiberStiffness[f];
+        for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+            snprintf(g_ctx, sizeof g_ctx, "stiffnessScale %.17g refused, %s", bad[i], ln);
+            err[0] = '\0';
+            CHECK(acl_model_set_stiffness_scale(m, bad[i], err, sizeof err) != 0, "accepted");
+            CHECK(strstr(err, "stiffnessScale") != NULL, "message '%s'", err);
+            CHECK(acl_model_params(m)->stiffnessScale == 2.0, "params say %g", acl_model_params(m)->stiffnessScale);
+            for (int f = 0; f < NF; f++)
+                CHECK(o->fiberStiffness[f] == K2[f], "fiber %d: fiberStiffness %.17g, was %.17g", f,
+                      o->fiberStiffness[f], K2[f]);
+            if (step(m, P, 0.0)) continue;
+            for (int f = 0; f < NF; f++)
+                CHECK(o->fiberForce[f] == F2[f] && o->fiberStiffness[f] == K2[f],
+                      "fiber %d: force %.17g (was %.17g), stiffness %.17g (was %.17g)", f, o->fiberForce[f], F2[f],
+                      o->fiberStiffness[f], K2[f]);
+        }
+        acl_model_free(m);
+    }
+    free(sp);
 }
 
 /* ------------------------------------------------------------------ */
@@ -1527,6 +1857,9 @@ int main(void)
     test_buckling();
     test_trajectory_and_invariance("taut", TAUT, 0);
     test_trajectory_and_invariance("slack and taut", MIXED, 1);
+    test_rest_length_resolution();
+    test_per_fiber_stiffness();
+    test_stiffness_scale();
     test_backward_euler();
     test_oscillator();
     test_lateral_damping();

@@ -1,8 +1,11 @@
 /* The passive range of motion (PROM) of the default specimen through the
  * core (acl_model.h), without the FMU layer: data/specimens/human_lenhart2015,
- * specimen.txt read by acl_specimen_load, trajectory.csv parsed here, the
- * default parameters with the specimen's `parameter` lines applied (its
- * `parameter stiffness 347079.306`), quasistatic solver.  At every pose:
+ * specimen.txt read by acl_specimen_load, its default trajectory
+ * trajectories/passive_flexion.csv (its first 'trajectory' line) parsed here,
+ * the default parameters with the specimen's `parameter` lines applied (its
+ * `parameter axialLaw 2` and `parameter transitionStrain 0.06`: Blankevoort),
+ * quasistatic solver; every fiber line gives its own stiffness (820 N per
+ * unit strain), transitionStrain and damping.  At every pose:
  *   - the step (or the creation at pose 0) succeeds and every output is finite;
  *   - the largest knot force residual is within the solver tolerance;
  *   - no fiber is shorter than its chord (a polyline of M-1 segments whose
@@ -13,11 +16,14 @@
  *     (plus the rounding of sums of forces ~ 30 N: 64 eps of sum |fiber force|);
  *   - ligament.force = |tibia.F| (to rounding);
  *   - the chords are the insertion distances computed here from the
- *     specimen's insertions and the pose (checks how the poses are read).
+ *     specimen's insertions and the pose (checks how the poses are read);
+ *   - fiber.stiffness is the fiber line's stiffness (stiffnessScale 1).
  *
  * Usage: test_prom [scratch-directory [repository]]  (defaults: ".", ".").
  *
- * The rows of trajectory.csv are the poses of the tibia sensor, T_i; the
+ * The rows of the trajectory are the poses of the tibia sensor, T_i, after
+ * an optional leading time column (header 'time,flexion_deg,x,...'; times
+ * strictly increasing, their differences used as the communication steps); the
  * model wants the tibia poses X_i = T_i T0^-1 A (data/README.md), which are
  * the rows themselves when sensor_reference T0 and acquisition_pose A are
  * both the identity, as for this specimen: the test asserts that, rather
@@ -35,6 +41,7 @@
 
 #define EPS 2.220446049250313e-16
 #define SPECIMEN_DIR "data/specimens/human_lenhart2015"
+#define TRAJECTORY "trajectories/passive_flexion.csv" /* the specimen's default */
 #define MAX_POSES 100000
 
 /* ------------------------------------------------------------------ */
@@ -62,6 +69,7 @@ static int apply_parameter(AclParams *p, const char *name, double v)
     struct { const char *name; double *real; int *integer; } table[] = {
         {"particlesPerFiber", NULL, &p->particlesPerFiber},
         {"stiffness", &p->stiffness, NULL},
+        {"stiffnessScale", &p->stiffnessScale, NULL},
         {"damping", &p->damping, NULL},
         {"bendingStiffness", &p->bendingStiffness, NULL},
         {"bendingDamping", &p->bendingDamping, NULL},
@@ -122,10 +130,12 @@ static int read_header(const char *path, AclParams *p, Header *h)
 }
 
 /* ------------------------------------------------------------------ */
-/* trajectory.csv: header, then rows of 13 numbers */
+/* A trajectory: header, then rows of 13 numbers, or 14 with a leading time */
 
 typedef struct {
     int n;
+    int timed;       /* a time column */
+    double *time;    /* s, when timed */
     double *flexion; /* deg */
     double *pose;    /* 12 per row: x y z (m), R row-major */
 } Trajectory;
@@ -134,47 +144,60 @@ static int read_trajectory(const char *path, double scale, Trajectory *tr)
 {
     static const char HEAD[] = "flexion_deg,x,y,z,R11,R12,R13,R21,R22,R23,R31,R32,R33";
     FILE *f = fopen(path, "r");
-    REQUIRE(f != NULL);
+    CHECK(f != NULL, "cannot open %s", path);
+    if (f == NULL) return 1;
     char line[4200];
     int cap = 256, lineNo = 1;
     tr->n = 0;
+    tr->time = malloc(sizeof(double) * (size_t)cap);
     tr->flexion = malloc(sizeof(double) * (size_t)cap);
     tr->pose = malloc(sizeof(double) * 12 * (size_t)cap);
-    if (!tr->flexion || !tr->pose) abort();
+    if (!tr->time || !tr->flexion || !tr->pose) abort();
     int ok = fgets(line, sizeof line, f) != NULL;
     if (ok) line[strcspn(line, "\r\n")] = '\0';
-    CHECK(ok && strcmp(line, HEAD) == 0, "%s:1: header '%s', expected '%s'", path, ok ? line : "", HEAD);
+    tr->timed = ok && strncmp(line, "time,", 5) == 0;
+    ok = ok && strcmp(line + (tr->timed ? 5 : 0), HEAD) == 0;
+    CHECK(ok, "%s:1: header '%s', expected '%s' or 'time,%s'", path, line, HEAD, HEAD);
+    const int nv = tr->timed ? 14 : 13, o = tr->timed;
     while (ok && fgets(line, sizeof line, f)) {
         lineNo++;
         line[strcspn(line, "\r\n")] = '\0';
-        double v[13];
+        double v[14];
         int k = 0;
         char *s = line, *end;
-        for (; k < 13; k++) {
+        for (; k < nv; k++) {
             v[k] = strtod(s, &end);
             if (end == s || !isfinite(v[k])) break;
             s = end;
             while (*s == ' ' || *s == '\t') s++;
-            if (k < 12) {
+            if (k < nv - 1) {
                 if (*s != ',') break;
                 s++;
             }
         }
-        if (!(k == 13 && *s == '\0')) {
-            CHECK(0, "%s:%d: not 13 comma-separated finite numbers: '%s'", path, lineNo, line);
+        if (!(k == nv && *s == '\0')) {
+            CHECK(0, "%s:%d: not %d comma-separated finite numbers: '%s'", path, lineNo, nv, line);
+            ok = 0;
+            break;
+        }
+        if (tr->timed && tr->n > 0 && !(v[0] > tr->time[tr->n - 1])) {
+            CHECK(0, "%s:%d: time %.17g s does not increase (previous %.17g s)", path, lineNo, v[0],
+                  tr->time[tr->n - 1]);
             ok = 0;
             break;
         }
         if (tr->n == cap) {
             cap *= 2;
             if (cap > MAX_POSES) abort();
+            tr->time = realloc(tr->time, sizeof(double) * (size_t)cap);
             tr->flexion = realloc(tr->flexion, sizeof(double) * (size_t)cap);
             tr->pose = realloc(tr->pose, sizeof(double) * 12 * (size_t)cap);
-            if (!tr->flexion || !tr->pose) abort();
+            if (!tr->time || !tr->flexion || !tr->pose) abort();
         }
-        tr->flexion[tr->n] = v[0];
-        for (int i = 0; i < 3; i++) tr->pose[12 * tr->n + i] = scale * v[1 + i];
-        for (int i = 0; i < 9; i++) tr->pose[12 * tr->n + 3 + i] = v[4 + i];
+        tr->time[tr->n] = tr->timed ? v[0] : 0.0;
+        tr->flexion[tr->n] = v[o];
+        for (int i = 0; i < 3; i++) tr->pose[12 * tr->n + i] = scale * v[o + 1 + i];
+        for (int i = 0; i < 9; i++) tr->pose[12 * tr->n + 3 + i] = v[o + 4 + i];
         tr->n++;
     }
     fclose(f);
@@ -228,6 +251,10 @@ static double check_pose(const AclModel *m, const AclSpecimen *s, const AclParam
             xt[i] = pose[i] + pose[3 + 3 * i] * pt[0] + pose[4 + 3 * i] * pt[1] + pose[5 + 3 * i] * pt[2];
         /* the knots are placed at these points: rounding only (|x| ~ 0.03 m) */
         CHECK_CLOSE(o->fiberChord[f], dist3(xt, pf), 0.0, 1e-15);
+        if (s->fibers[f].given & ACL_FIBER_STIFFNESS)
+            CHECK(o->fiberStiffness[f] == p->stiffnessScale * s->fibers[f].stiffness,
+                  "fiber %d (%s): fiber.stiffness %.17g, the specimen gives %.17g", f + 1, s->fibers[f].name,
+                  o->fiberStiffness[f], s->fibers[f].stiffness);
     }
     double bound = N * (M - 2) * p->tolerance + 64 * EPS * sumForce, worst = 0.0;
     for (int i = 0; i < 3; i++) {
@@ -245,7 +272,7 @@ int main(int argc, char **argv)
     const char *repo = argc > 2 ? argv[2] : ".";
     char specPath[4096], trajPath[4096], err[1024] = "";
     snprintf(specPath, sizeof specPath, "%s/%s/specimen.txt", repo, SPECIMEN_DIR);
-    snprintf(trajPath, sizeof trajPath, "%s/%s/trajectory.csv", repo, SPECIMEN_DIR);
+    snprintf(trajPath, sizeof trajPath, "%s/%s/%s", repo, SPECIMEN_DIR, TRAJECTORY);
 
     AclSpecimen s;
     int loaded = acl_specimen_load(specPath, &s, err, sizeof err) == 0;
@@ -254,17 +281,23 @@ int main(int argc, char **argv)
     AclParams p;
     acl_params_default(&p);
     Header h;
-    Trajectory tr = {0, NULL, NULL};
+    Trajectory tr = {0, 0, NULL, NULL, NULL};
     if (read_header(specPath, &p, &h) == 0 && read_trajectory(trajPath, h.scale, &tr) == 0) {
         snprintf(g_ctx, sizeof g_ctx, "%.200s", specPath);
-        /* the rows of trajectory.csv are the tibia poses only if both are the identity */
+        /* the rows of the trajectory are the tibia poses only if both are the identity */
         CHECK(is_identity(s.acquisitionPose), "acquisitionPose is not the identity");
         CHECK(h.sensorIdentity, "sensor_reference is not the identity");
-        CHECK(h.nParams >= 1, "no parameter line (expected 'parameter stiffness 347079.306')");
+        CHECK(h.nParams >= 1, "no parameter line (expected 'parameter axialLaw 2')");
+        CHECK(p.axialLaw == ACL_AXIAL_BLANKEVOORT, "axialLaw %d, the specimen says 2 (Blankevoort)", p.axialLaw);
+        CHECK(s.nTrajectories >= 1, "no 'trajectory' line (expected 'trajectory passive_flexion' first)");
+        CHECK(tr.timed, "%s has no time column", trajPath);
+        for (int f = 0; f < s.nFibers; f++)
+            CHECK(s.fibers[f].given & ACL_FIBER_STIFFNESS, "fiber %s gives no stiffness", s.fibers[f].name);
         char why[512] = "";
         CHECK(acl_params_check(&p, why, sizeof why) == 0, "parameters: %s", why);
-        printf("  %s: %d fibers, %d poses, M = %d, tolerance %g N, stiffness %g N/m\n", s.name, s.nFibers, tr.n,
-               p.particlesPerFiber, p.tolerance, p.stiffness);
+        printf("  %s: %d fibers, %d poses (%s), M = %d, tolerance %g N, axialLaw %d, fiber 1 stiffness %g N/strain\n",
+               s.name, s.nFibers, tr.n, TRAJECTORY, p.particlesPerFiber, p.tolerance, p.axialLaw,
+               s.fibers[0].stiffness);
 
         clock_t t0 = clock();
         err[0] = '\0';
@@ -282,7 +315,8 @@ int main(int argc, char **argv)
                 maxForce = fmax(maxForce, o->ligamentForce);
                 if (++k == tr.n) break;
                 err[0] = '\0';
-                int r = acl_model_step(m, tr.pose + 12 * k, 0.01, err, sizeof err);
+                double hk = tr.timed ? tr.time[k] - tr.time[k - 1] : 0.01;
+                int r = acl_model_step(m, tr.pose + 12 * k, hk, err, sizeof err);
                 snprintf(g_ctx, sizeof g_ctx, "PROM pose %d, flexion %g deg", k, tr.flexion[k]);
                 CHECK(r == 0, "acl_model_step failed: %s", err);
                 if (r) break;
@@ -298,6 +332,7 @@ int main(int argc, char **argv)
             acl_model_free(m);
         }
     }
+    free(tr.time);
     free(tr.flexion);
     free(tr.pose);
     acl_specimen_free(&s);

@@ -258,7 +258,10 @@ static const BadCase BAD[] = {
     {"fiber strain 1", HDR "fibers 1\nfiber A 2 1\n", 5, "strain"},
     {"fiber strain -0.9", HDR "fibers 1\nfiber A 2 -0.9\n", 5, "strain"},
     {"fiber strain nan", HDR "fibers 1\nfiber A 2 NaN\n", 5, "not a number"},
-    {"fiber token count", HDR "fibers 1\nfiber A 2\n", 5, "takes 3 values"},
+    {"fiber token count", HDR "fibers 1\nfiber A 2\n", 5,
+     "'fiber' takes NAME NPOINTS REFSTRAIN and optional KEY VALUE pairs (stiffness, transitionStrain, damping), "
+     "got 2 values"},
+    {"fiber bare name", HDR "fibers 1\nfiber A\n", 5, "optional KEY VALUE pairs (stiffness, transitionStrain, damping), got 1 values"},
     {"fiber bad name", HDR "fibers 1\nfiber A:B 2 0\n", 5, "fiber name"},
     {"duplicate fiber names", HDR "fibers 2\nfiber A 2 0\n0 0 0\n1 0 0\nfiber A 2 0\n0 0 0\n1 0 0\nend\n", 8,
      "duplicated fiber"},
@@ -324,6 +327,51 @@ static const BadCase BAD[] = {
     {"duplicated first point", HDR "fibers 1\nfiber A 3 0\n0 0 0\n0 0 0\n1 0 0\nend\n", 7, "point 2 coincides"},
     {"same point written differently", HDR "fibers 1\nfiber A 2 0\n1 0 0\n1.000e0 0 0\nend\n", 7, "coincides"},
     {"points 1e-9 mm apart", HDR "fibers 1\nfiber A 3 0\n0 0 0\n5 0 0\n5 0 1e-9\nend\n", 8, "closer than 1e-9 m"},
+    /* optional fiber properties: KEY VALUE pairs after REFSTRAIN */
+    {"fiber property odd count", HDR "fibers 1\nfiber A 2 0 stiffness\n", 5,
+     "optional KEY VALUE pairs (stiffness, transitionStrain, damping), got 4 values"},
+    {"fiber property odd count (3 pairs and a key)",
+     HDR "fibers 1\nfiber A 2 0 stiffness 1 damping 1 transitionStrain 0.1 stiffness\n", 5, "got 10 values"},
+    {"fiber property too many pairs",
+     HDR "fibers 1\nfiber A 2 0 stiffness 1 damping 1 transitionStrain 0.1 stiffness 2\n", 5, "got 11 values"},
+    {"fiber property unknown key", HDR "fibers 1\nfiber A 2 0 Stiffness 820\n", 5,
+     "fiber A: unknown property 'Stiffness' (stiffness, transitionStrain or damping)"},
+    {"fiber property unknown key after a known one", HDR "fibers 1\nfiber A 2 0 damping 1 mass 2\n", 5,
+     "fiber A: unknown property 'mass'"},
+    {"fiber property value as key", HDR "fibers 1\nfiber A 2 0 820 stiffness\n", 5, "unknown property '820'"},
+    {"fiber property duplicated", HDR "fibers 1\nfiber A 2 0 stiffness 820 damping 1 stiffness 820\n", 5,
+     "fiber A: duplicated property 'stiffness'"},
+    {"fiber property duplicated damping", HDR "fibers 1\nfiber A 2 0 damping 1 damping 1\n", 5,
+     "duplicated property 'damping'"},
+    {"fiber stiffness 0", HDR "fibers 1\nfiber A 2 0 stiffness 0\n", 5, "fiber A: stiffness 0 is outside (0, 1e9]"},
+    {"fiber stiffness negative", HDR "fibers 1\nfiber A 2 0 stiffness -820\n", 5, "stiffness -820 is outside (0, 1e9]"},
+    {"fiber stiffness above 1e9", HDR "fibers 1\nfiber A 2 0 stiffness 1.000001e9\n", 5,
+     "stiffness 1.000001e9 is outside (0, 1e9]"},
+    {"fiber stiffness not a number", HDR "fibers 1\nfiber A 2 0 stiffness stiff\n", 5,
+     "stiffness: 'stiff' is not a number"},
+    {"fiber stiffness nan", HDR "fibers 1\nfiber A 2 0 stiffness nan\n", 5, "stiffness: 'nan' is not a number"},
+    {"fiber stiffness overflow", HDR "fibers 1\nfiber A 2 0 stiffness 1e999\n", 5, "stiffness: '1e999' is out of range"},
+    {"fiber transitionStrain 0", HDR "fibers 1\nfiber A 2 0 transitionStrain 0\n", 5,
+     "fiber A: transitionStrain 0 is outside (0, 0.5]"},
+    {"fiber transitionStrain above 0.5", HDR "fibers 1\nfiber A 2 0 transitionStrain 0.5000001\n", 5,
+     "transitionStrain 0.5000001 is outside (0, 0.5]"},
+    {"fiber damping negative", HDR "fibers 1\nfiber A 2 0 damping -1e-300\n", 5,
+     "fiber A: damping -1e-300 is outside [0, 1e9]"},
+    {"fiber damping above 1e9", HDR "fibers 1\nfiber A 2 0 damping 2e9\n", 5, "damping 2e9 is outside [0, 1e9]"},
+    {"fiber property on the second fiber",
+     HDR "fibers 2\nfiber A 2 0 stiffness 1\n0 0 0\n1 0 0\nfiber B 2 0 stiffness 1 stiffness 2\n", 8,
+     "fiber B: duplicated property 'stiffness'"},
+    /* 'trajectory NAME' header lines */
+    {"trajectory no name", HDR "trajectory\n", 4, "'trajectory' takes 1 value (the trajectory name), got 0"},
+    {"trajectory two names", HDR "trajectory a b\n", 4, "'trajectory' takes 1 value (the trajectory name), got 2"},
+    {"trajectory bad name", HDR "trajectory passive/flexion\n", 4,
+     "trajectory name 'passive/flexion': 1 to 63 characters from A-Z a-z 0-9 _ . - expected"},
+    {"trajectory name too long",
+     HDR "trajectory abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789_x\n", 4, "trajectory name"},
+    {"trajectory duplicated", HDR "trajectory a\ntrajectory b\ntrajectory a\n" ONE "end\n", 6,
+     "duplicated trajectory 'a'"},
+    {"trajectory after fibers", HDR ONE "trajectory a\nend\n", 8, "'trajectory' must come before the fibers"},
+    {"trajectory case", HDR "Trajectory a\n", 4, "unknown keyword 'Trajectory'"},
 };
 
 static int check_bad(const BadCase *c, const char *text, size_t len)
@@ -434,6 +482,95 @@ static int test_accepted_edges(void)
     REQUIRE(near(s.fibers[0].points[3 * ACL_MAX_POINTS - 1], 0.099999, 1e-15));
     acl_specimen_free(&s);
     free(t);
+    return 0;
+}
+
+/* The optional fiber properties (KEY VALUE pairs after REFSTRAIN, any order,
+ * each at most once) and 'trajectory NAME' header lines. */
+static int test_fiber_properties_and_trajectories(void)
+{
+    static const char text[] =
+        "aclfiber-specimen 1\n"
+        "name props\n"
+        "trajectory passive_flexion\n"
+        "units mm\n"
+        "parameter stiffness 75000\n"
+        "trajectory anterior_laxity\n"
+        "trajectory Passive_flexion\n" /* names are case-sensitive */
+        "trajectory passive\n"         /* a prefix of another name is another name */
+        "trajectory stiffness\n"       /* a parameter's name is no trajectory's */
+        "fibers 5\n"
+        "fiber A 2 0.01 stiffness 820 transitionStrain 0.06 damping 2.46\n"
+        "0 0 0\n0 0 20\n"
+        "fiber B 2 0 damping 0 stiffness 1e9 # bounds: damping 0, stiffness 1e9\n"
+        "0 0 0\n0 0 20\n"
+        "fiber C 2 0 transitionStrain 0.5\n"
+        "0 0 0\n0 0 20\n"
+        "fiber D 2 0\n"
+        "0 0 0\n0 0 20\n"
+        "fiber E 2 -0.5 stiffness 1e-300 transitionStrain 1e-300\n"
+        "0 0 0\n0 0 20\n"
+        "end\n";
+    AclSpecimen s;
+    char err[ERRLEN];
+    const AclFiberData *f;
+    int rc = acl_specimen_parse(text, strlen(text), "props.txt", &s, err, sizeof err);
+    if (rc != 0)
+        fprintf(stderr, "%s\n", err);
+    REQUIRE(rc == 0);
+    REQUIRE(s.nTrajectories == 5);
+    REQUIRE(s.nFibers == 5);
+    f = &s.fibers[0];
+    /* N per unit strain and N s per unit strain rate: not scaled by 'units mm' */
+    CHECK(f->given == (ACL_FIBER_STIFFNESS | ACL_FIBER_TRANSITION_STRAIN | ACL_FIBER_DAMPING), "A: given %u", f->given);
+    CHECK(f->stiffness == 820.0 && f->transitionStrain == 0.06 && f->damping == 2.46, "A: %g %g %g", f->stiffness,
+          f->transitionStrain, f->damping);
+    CHECK(f->refStrain == 0.01 && f->points[5] == 0.02, "A: refStrain %g, z %g", f->refStrain, f->points[5]);
+    f = &s.fibers[1];
+    CHECK(f->given == (ACL_FIBER_STIFFNESS | ACL_FIBER_DAMPING), "B: given %u", f->given);
+    CHECK(f->stiffness == 1e9 && f->damping == 0.0, "B: %g %g", f->stiffness, f->damping);
+    f = &s.fibers[2];
+    CHECK(f->given == ACL_FIBER_TRANSITION_STRAIN, "C: given %u", f->given);
+    CHECK(f->transitionStrain == 0.5, "C: %g", f->transitionStrain);
+    f = &s.fibers[3];
+    CHECK(f->given == 0u, "D: given %u", f->given);
+    f = &s.fibers[4];
+    CHECK(f->given == (ACL_FIBER_STIFFNESS | ACL_FIBER_TRANSITION_STRAIN), "E: given %u", f->given);
+    CHECK(f->stiffness == 1e-300 && f->transitionStrain == 1e-300 && f->refStrain == -0.5, "E: %g %g %g",
+          f->stiffness, f->transitionStrain, f->refStrain);
+    acl_specimen_free(&s);
+    REQUIRE(is_zeroed(&s));
+
+    /* VALID has neither */
+    REQUIRE(acl_specimen_parse(VALID, strlen(VALID), "valid.txt", &s, err, sizeof err) == 0);
+    CHECK(s.nTrajectories == 0, "VALID: %d trajectories", s.nTrajectories);
+    CHECK(s.fibers[0].given == 0u && s.fibers[1].given == 0u, "VALID: given %u %u", s.fibers[0].given,
+          s.fibers[1].given);
+    acl_specimen_free(&s);
+
+    /* ACL_MAX_TRAJECTORIES trajectories are accepted, one more is not */
+    {
+        char *t = (char *)malloc(64 * (ACL_MAX_TRAJECTORIES + 2) + 200);
+        size_t n;
+        int i;
+        const BadCase c = {"one trajectory too many", NULL, 4 + ACL_MAX_TRAJECTORIES, "more than 64 trajectories"};
+        REQUIRE(t != NULL);
+        for (int extra = 0; extra < 2; extra++) {
+            n = (size_t)sprintf(t, HDR);
+            for (i = 0; i < ACL_MAX_TRAJECTORIES + extra; i++) n += (size_t)sprintf(t + n, "trajectory t%d\n", i);
+            n += (size_t)sprintf(t + n, ONE "end\n");
+            if (extra == 0) {
+                rc = acl_specimen_parse(t, n, "traj.txt", &s, err, sizeof err);
+                if (rc != 0)
+                    fprintf(stderr, "%s\n", err);
+                CHECK(rc == 0 && s.nTrajectories == ACL_MAX_TRAJECTORIES, "%d trajectories", s.nTrajectories);
+                acl_specimen_free(&s);
+            } else {
+                CHECK(check_bad(&c, t, n) == 0, "%d trajectories", ACL_MAX_TRAJECTORIES + 1);
+            }
+        }
+        free(t);
+    }
     return 0;
 }
 
@@ -613,6 +750,7 @@ int main(int argc, char **argv)
     test_nul_byte();
     test_long_line();
     test_accepted_edges();
+    test_fiber_properties_and_trajectories();
     test_truncated_everywhere();
     test_err_buffer();
     test_free_zeroed();

@@ -8,7 +8,8 @@
  * leak or a broken promise of acl_specimen.h / data/README.md aborts:
  *   accepted: the specimen satisfies every rule of the format (names, counts,
  *             finite values, distinct consecutive points, fiber lengths, a
- *             rotation), holds no more points than the input has lines, and a
+ *             rotation, the optional fiber properties in their ranges, at
+ *             most 64 trajectories), holds no more points than the input has lines, and a
  *             second parse gives the same bits;
  *   refused:  the output is zeroed, the message is "fuzz.txt:LINE: problem"
  *             with 1 <= LINE <= the number of lines, printable, and a short
@@ -127,11 +128,22 @@ static void check_accepted(const AclSpecimen *s, const uint8_t *data, size_t siz
             length += sqrt(d2);
         }
         PROMISE(length >= ACL_MIN_FIBER_LENGTH && length <= ACL_MAX_FIBER_LENGTH, fd->name);
+        /* the optional properties: known bits only, each in its range */
+        PROMISE((fd->given & ~(unsigned)(ACL_FIBER_STIFFNESS | ACL_FIBER_TRANSITION_STRAIN | ACL_FIBER_DAMPING)) == 0,
+                fd->name);
+        if (fd->given & ACL_FIBER_STIFFNESS)
+            PROMISE(fd->stiffness > 0.0 && fd->stiffness <= ACL_MAX_FIBER_STIFFNESS, fd->name);
+        if (fd->given & ACL_FIBER_TRANSITION_STRAIN)
+            PROMISE(fd->transitionStrain > 0.0 && fd->transitionStrain <= ACL_MAX_TRANSITION_STRAIN, fd->name);
+        if (fd->given & ACL_FIBER_DAMPING)
+            PROMISE(fd->damping >= 0.0 && fd->damping <= ACL_MAX_FIBER_DAMPING, fd->name);
         points += (unsigned long)fd->nPoints;
     }
+    PROMISE(s->nTrajectories >= 0 && s->nTrajectories <= ACL_MAX_TRAJECTORIES, "trajectories");
     /* one point per line, plus at least 'aclfiber-specimen', name, units,
      * fibers, a fiber line per fiber and end */
-    PROMISE(points + (unsigned long)s->nFibers + 5 <= lines, "more points than lines");
+    PROMISE(points + (unsigned long)s->nFibers + (unsigned long)s->nTrajectories + 5 <= lines,
+            "more points than lines");
 }
 
 /* "fuzz.txt:LINE: problem", printable ASCII, LINE in 1..lines. */
@@ -174,11 +186,20 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         PROMISE(acl_specimen_parse(text, size, FILE_NAME, &again, NULL, 0) == 0, "second parse");
         PROMISE(strcmp(again.name, s.name) == 0 && again.nFibers == s.nFibers, "second parse");
         PROMISE(memcmp(again.acquisitionPose, s.acquisitionPose, sizeof s.acquisitionPose) == 0, "second parse");
+        PROMISE(again.nTrajectories == s.nTrajectories, "second parse");
         for (f = 0; f < s.nFibers; f++) {
             const AclFiberData *a = &s.fibers[f], *b = &again.fibers[f];
             PROMISE(strcmp(a->name, b->name) == 0 && a->nPoints == b->nPoints, "second parse");
             PROMISE(memcmp(a->points, b->points, 3 * (size_t)a->nPoints * sizeof(double)) == 0, "second parse");
             PROMISE(memcmp(&a->refStrain, &b->refStrain, sizeof a->refStrain) == 0, "second parse");
+            PROMISE(a->given == b->given, "second parse");
+            PROMISE(!(a->given & ACL_FIBER_STIFFNESS) || memcmp(&a->stiffness, &b->stiffness, sizeof(double)) == 0,
+                    "second parse");
+            PROMISE(!(a->given & ACL_FIBER_TRANSITION_STRAIN) ||
+                        memcmp(&a->transitionStrain, &b->transitionStrain, sizeof(double)) == 0,
+                    "second parse");
+            PROMISE(!(a->given & ACL_FIBER_DAMPING) || memcmp(&a->damping, &b->damping, sizeof(double)) == 0,
+                    "second parse");
         }
         acl_specimen_free(&again);
         acl_specimen_free(&s);
