@@ -48,8 +48,9 @@ ACL_REAL = [("stiffness", 0, False), ("damping", 0, True), ("mass", 0, False),
             ("transitionStrain", 0, False), ("relTol", 0, False), ("absTol", 0, False)]
 ACL_INT = [("maxIterations", 0, False), ("particlesPerFiber", 0, False),
            ("solver", 0, False), ("axialLaw", 0, False)]
-KNEE_REAL = [("mass", 0, False), ("inertia", 1, False), ("pcl.stiffness", 0, False),
-             ("anteriorSecondary.stiffness", 0, False), ("translationalDamping", 0, True),
+# (a restraint's stiffness 0 switches it off: allowed)
+KNEE_REAL = [("mass", 0, False), ("inertia", 1, False), ("pcl.stiffness", 0, True),
+             ("anteriorSecondary.stiffness", 0, True), ("translationalDamping", 0, True),
              ("rotationalDamping", 0, True), ("maxStep", 0, False), ("tolerance", 0, False)]
 KNEE_INT = [("maxIterations", 0, False)]
 

@@ -259,7 +259,9 @@ def test_fmi2_state_machine(md2, unzipped):
     # outputs in initialization mode: the equilibrium at the start pose
     f0 = fmu.getReal([v["ligament.force"]])[0]
     assert f0 > 0.0
-    fmu.setReal([v["stiffness"]], [2 * fmu.getReal([v["stiffness"]])[0]])  # doubled
+    # (the default specimen gives every fiber its own stiffness, so the
+    # whole-ligament 'stiffness' does not act on it; stiffnessScale does)
+    fmu.setReal([v["stiffnessScale"]], [2.0])                                # doubled
     assert fmu.getReal([v["ligament.force"]])[0] != f0                       # rebuilt
     fmu.exitInitializationMode()
     # step mode: fixed parameters are refused, inputs accepted
@@ -482,7 +484,7 @@ def test_runtime_specimen(md2, md3, unzipped, reference2, tmp_path):
 def test_two_instances_one_process(md2, unzipped, reference2):
     """Interleaved instances, one with other parameters, do not interfere."""
     a = Run2(md2, unzipped[2], "a")
-    b = Run2(md2, unzipped[2], "b", parameters={"stiffness": 1e5})
+    b = Run2(md2, unzipped[2], "b", parameters={"stiffnessScale": 2.0})  # (per-fiber EA: 'stiffness' is unused)
     c = Run2(md2, unzipped[2], "c")
     rows_a, rows_b, rows_c = [a.outputs()], [b.outputs()], [c.outputs()]
     for p in POSES:
@@ -522,17 +524,42 @@ def test_fmi2_and_fmi3_agree(md3, unzipped, reference2):
     assert np.all(np.abs(rows3 - reference2) <= 1e-12 * scale)
 
 
-def test_discarded_step_keeps_state(md2, unzipped):
+def _straight_specimen(dst_folder):
+    """The default specimen with every fiber replaced by the straight strand
+    between its two attachments (2 points, its own reference strain and
+    properties): a straight fiber is in equilibrium at the acquisition pose
+    (uniform strain along a straight line), curved ones are not."""
+    try:
+        from aclfiber.specimen import Fiber, load_specimen, write_specimen
+    except ImportError:  # a checkout without the package installed
+        sys.path.insert(0, str(REPO / "python"))
+        from aclfiber.specimen import Fiber, load_specimen, write_specimen
+    spec = load_specimen(SPECIMEN)
+    spec.fibers = [Fiber(f.name, f.points[[0, -1]].copy(), f.ref_strain, f.stiffness,
+                         f.transition_strain, f.damping) for f in spec.fibers]
+    spec.name = "straight"
+    dst_folder.mkdir(parents=True)
+    write_specimen(dst_folder, spec)
+    return dst_folder
+
+
+def test_discarded_step_keeps_state(md2, unzipped, tmp_path):
+    # Straight fibers: the start pose needs no iteration, so the initial
+    # equilibrium is found with maxIterations = 1 and only the jump fails.
+    straight = _straight_specimen(tmp_path / "straight")
     v = vrs(md2)
     log = Log2()
     fmu = slave2(md2, unzipped[2])
     fmu.instantiate(callbacks=log.callbacks, loggingOn=True)
     fmu.setupExperiment(startTime=0.0)
     fmu.enterInitializationMode()
+    fmu.setString([v["specimen"]], [str(straight)])
     fmu.setInteger([v["maxIterations"]], [1])
     fmu.exitInitializationMode()
     before = fmu.getReal([v["ligament.force"], v["fiber[1].length"]])
-    fmu.setReal([v["tibia.r[1]"]], [0.01])                                    # a large jump
+    # a large jump: 1 cm posterior (a straight taut fiber's new equilibrium
+    # is straight again, found at once; slackened fibers must bend)
+    fmu.setReal([v["tibia.r[1]"]], [-0.01])
     assert status_of(fmu.doStep, 0.0, H) == DISCARD
     assert any(s == DISCARD for s, _, _ in log.messages)
     assert fmu.getReal([v["ligament.force"], v["fiber[1].length"]]) == before
@@ -540,6 +567,87 @@ def test_discarded_step_keeps_state(md2, unzipped):
     assert status_of(fmu.doStep, 0.0, H) == ERROR                             # step failed state
     fmu.terminate()
     fmu.freeInstance()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_stiffness_scale_tunable_in_step_mode(version, md2, md3, unzipped, tmp_path):
+    """stiffnessScale may be set in step mode and acts from the next doStep:
+    fiber.stiffness doubles, and so does the force of every taut fiber (with
+    particlesPerFiber = 2 a fiber is a single straight segment, so its strain
+    depends on the pose only and its force is EA times a function of it, for
+    either law).  A fixed parameter is still refused in step mode."""
+    straight = _straight_specimen(tmp_path / "straight")
+    md = md2 if version == 2 else md3
+    v = vrs(md)
+    n = n_fibers(md2)
+    runs = []
+    for name in ("a", "b"):
+        if version == 2:
+            log = Log2()
+            fmu = slave2(md, unzipped[2], name)
+            fmu.instantiate(callbacks=log.callbacks, loggingOn=True)
+            fmu.setupExperiment(startTime=0.0)
+            fmu.enterInitializationMode()
+            fmu.setString([v["specimen"]], [str(straight)])
+            fmu.setInteger([v["particlesPerFiber"]], [2])
+            fmu.exitInitializationMode()
+            inputs = [v[f"tibia.r[{i}]"] for i in (1, 2, 3)] + \
+                [v[f"tibia.R[{i},{j}]"] for i in (1, 2, 3) for j in (1, 2, 3)]
+
+            def set_pose(f, p, inputs=inputs):
+                f.setReal(inputs, p)
+
+            def per_fiber(f, what):
+                return np.array(f.getReal([v[f"fiber[{i}].{what}"] for i in range(1, n + 1)]))
+
+            def set_scale(f, x):
+                return status_of(f.setReal, [v["stiffnessScale"]], [x])
+
+            def set_fixed(f):
+                return status_of(f.setReal, [v["stiffness"]], [1e5])
+        else:
+            log = Log3()
+            fmu = slave3(md, unzipped[3], name)
+            fmu.instantiate(loggingOn=True, logMessage=log)
+            fmu.enterInitializationMode(startTime=0.0)
+            fmu.setString([v["specimen"]], [str(straight)])
+            fmu.setInt32([v["particlesPerFiber"]], [2])
+            fmu.exitInitializationMode()
+
+            def set_pose(f, p):
+                f.setFloat64([v["tibia.r"], v["tibia.R"]], p)
+
+            def per_fiber(f, what):
+                return np.array(f.getFloat64([v[f"fiber.{what}"]], n))
+
+            def set_scale(f, x):
+                return status_of(f.setFloat64, [v["stiffnessScale"]], [x])
+
+            def set_fixed(f):
+                return status_of(f.setFloat64, [v["stiffness"]], [1e5])
+        runs.append((fmu, log))
+    (a, log_a), (b, log_b) = runs
+    for f in (a, b):
+        set_pose(f, POSES[0])
+        f.doStep(0.0, H)
+    np.testing.assert_array_equal(per_fiber(a, "force"), per_fiber(b, "force"))
+    k0 = per_fiber(b, "stiffness")
+    assert np.all(k0 > 0.0)
+    assert set_scale(b, 2.0) == 0                                  # tunable: accepted
+    assert set_fixed(b) == ERROR and "fixed parameter" in log_b.text()
+    for f in (a, b):
+        set_pose(f, POSES[1])
+        f.doStep(H, H)
+    fa, fb = per_fiber(a, "force"), per_fiber(b, "force")
+    np.testing.assert_array_equal(per_fiber(a, "stiffness"), k0)
+    np.testing.assert_allclose(per_fiber(b, "stiffness"), 2.0 * k0, rtol=1e-15, atol=0)
+    taut = fa > 0.0
+    assert taut.any(), fa
+    np.testing.assert_allclose(fb[taut], 2.0 * fa[taut], rtol=1e-12, atol=0)
+    np.testing.assert_array_equal(fb[~taut], fa[~taut])
+    for f in (a, b):
+        f.terminate()
+        f.freeInstance()
 
 
 @pytest.mark.skipif(shutil.which("cmake") is None, reason="cmake not found")

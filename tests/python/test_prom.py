@@ -276,7 +276,10 @@ def test_cli_fiber_count_mismatch(tmp_path, specimen):
     specimen_3.fibers = specimen_3.fibers[:3]
     specimen_3.name = "three_fibers"
     write_specimen(small, specimen_3)
-    (small / "trajectory.csv").write_bytes((SPECIMEN / "trajectory.csv").read_bytes())
+    (small / "trajectories").mkdir()
+    for name in specimen_3.trajectories:
+        csv = f"{name}.csv"
+        (small / "trajectories" / csv).write_bytes((SPECIMEN / "trajectories" / csv).read_bytes())
     r = run_cli("prom", "--specimen", small, "--fmu", FMU2, "--out", tmp_path / "o")
     assert r.returncode == 2, r.stderr
     assert "built for" in r.stderr and "has 3" in r.stderr
