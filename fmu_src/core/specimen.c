@@ -432,6 +432,7 @@ static int fiber_line(Parser *P)
     long np;
     double e;
     AclFiberData props;
+    memset(&props, 0, sizeof props); /* properties not given stay 0 */
     int i;
     if (P->spec.nFibers >= P->nDeclared)
         return fail(P, P->line, "more fibers than declared (%d)", P->nDeclared);
