@@ -14,7 +14,8 @@ python/aclfiber/specimen.py, against the format of data/README.md:
   bounds, the same in both readers;
 * generated valid specimens survive format_specimen -> parse_specimen: exactly
   where the numbers have at most 15 significant digits, within 1e-14
-  otherwise (or the text is refused, never silently wrong);
+  otherwise (or the text is refused, never silently wrong); the optional
+  fiber properties and the trajectory names come back exactly;
 * load_specimen of any path name that does not exist: SpecimenError at line 0.
 
 Reproducible and bounded: derandomized, no example database, a few hundred
@@ -85,10 +86,15 @@ def check_specimen(spec: Specimen) -> None:
             assert math.sqrt(d2) >= MIN_POINT_DISTANCE
             length += math.sqrt(d2)
         assert MIN_FIBER_LENGTH <= length <= MAX_FIBER_LENGTH
+        assert fb.stiffness is None or 0 < fb.stiffness <= 1e9
+        assert fb.transition_strain is None or 0 < fb.transition_strain <= 0.5
+        assert fb.damping is None or 0 <= fb.damping <= 1e9
     for T in (spec.acquisition_pose, spec.sensor_reference):
         assert T.shape == (4, 4) and np.isfinite(T).all() and T[3].tolist() == [0, 0, 0, 1]
         assert is_rotation(T[:3, :3])
     assert len(spec.parameters) <= MAX_PARAMETERS
+    assert len(spec.trajectories) <= 64 and len(set(spec.trajectories)) == len(spec.trajectories)
+    assert all(re.fullmatch(r"[A-Za-z0-9_.-]{1,63}", t) for t in spec.trajectories)
     assert all(re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]{0,62}", k) and math.isfinite(v)
                for k, v in spec.parameters.items())
 
@@ -118,7 +124,9 @@ def test_any_bytes(data):
 PIECES = [b"aclfiber-specimen 1\n", b"name s\n", b"units mm\n", b"units m\n", b"fibers 1\n",
           b"fibers 2\n", b"fiber A 2 0\n", b"fiber B 3 0.1\n", b"0 0 0\n", b"20 0 0\n", b"0 -25 3\n",
           b"0.02 0 0\n", b"end\n", b"parameter k 1\n", b"acquisition_pose 0 0 0 1 0 0 0 1 0 0 0 1\n",
-          b"# c\n", b"\n", b"\r\n", b" ", b"\t", b"\0", b"#", b"1e400 ", b"nan ", b"\xff"]
+          b"# c\n", b"\n", b"\r\n", b" ", b"\t", b"\0", b"#", b"1e400 ", b"nan ", b"\xff",
+          b"trajectory t\n", b"trajectory u\n", b"fiber C 2 0 stiffness 820 damping 0\n",
+          b"fiber D 2 0 transitionStrain 0.5\n", b" stiffness 1", b" damping -1", b" transitionStrain 0.6"]
 
 
 @bounded(300)
@@ -178,7 +186,9 @@ def test_surrogateescape_text_reads_as_its_bytes(junk, base):
 TOKENS = [b"aclfiber-specimen", b"1", b"name", b"units", b"mm", b"m", b"acquisition_pose",
           b"sensor_reference", b"parameter", b"fibers", b"fiber", b"end", b"0", b"-0", b"1e400",
           b"1e-400", b"nan", b"inf", b"+.5", b"5.", b"0.999", b"-0.9", b"100000", b"100001", b"64",
-          b"65", b"007", b"2", b"25", b"0.02", b"1e-9", b"#", b"\t", b"\r", b"\0", b"\xff", b"x" * 80]
+          b"65", b"007", b"2", b"25", b"0.02", b"1e-9", b"#", b"\t", b"\r", b"\0", b"\xff", b"x" * 80,
+          b"trajectory", b"stiffness", b"transitionStrain", b"damping", b"Stiffness", b"0.5",
+          b"0.5000000000000001", b"1e9", b"1000000000.0000001", b"4.9e-324", b"-1e-300"]
 
 OPS = ["delete line", "duplicate line", "swap lines", "replace line", "delete token",
        "duplicate token", "replace token", "insert token", "insert bytes", "truncate"]
@@ -301,6 +311,23 @@ def rotations(draw):
 
 
 @st.composite
+def fiber_properties(draw, exact):
+    """Some of a fiber line's optional properties, each in its range, at its
+    bounds now and then: stiffness (0, 1e9], transitionStrain (0, 0.5],
+    damping [0, 1e9]; short decimals with exact=True, full precision else."""
+    if exact:
+        values = {"stiffness": st.integers(1, 10**12).map(lambda k: k / 1000),
+                  "transition_strain": st.integers(1, 5000).map(lambda k: k / 10000),
+                  "damping": st.integers(0, 10**12).map(lambda k: k / 1000)}
+    else:
+        values = {"stiffness": st.floats(0, 1e9, exclude_min=True),
+                  "transition_strain": st.floats(0, 0.5, exclude_min=True),
+                  "damping": st.floats(0, 1e9)}
+    chosen = draw(st.lists(st.sampled_from(sorted(values)), unique=True, max_size=3))
+    return {k: draw(values[k]) for k in chosen}
+
+
+@st.composite
 def valid_specimens(draw, exact=False):
     """A Specimen that obeys every rule.  Coordinates are whole micrometres,
     written with at most 6 decimals in the file's units, and stored as the
@@ -321,7 +348,7 @@ def valid_specimens(draw, exact=False):
         points = [[um(k) for k in p] for p in ks]
         assume(MIN_FIBER_LENGTH <= _length(points) <= MAX_FIBER_LENGTH)
         strain = draw(st.integers(-8999, 9999)) / 10000
-        fibers.append(Fiber(name, np.array(points), strain))
+        fibers.append(Fiber(name, np.array(points), strain, **draw(fiber_properties(exact))))
 
     def pose():
         T = np.eye(4)
@@ -335,7 +362,8 @@ def valid_specimens(draw, exact=False):
     values = (st.integers(-10**9, 10**9).map(lambda k: k / 1000) if exact
               else st.floats(allow_nan=False, allow_infinity=False))
     params = draw(st.dictionaries(IDENTIFIERS, values, max_size=4))
-    return Specimen(draw(NAMES), units, fibers, A, T0, params)
+    trajectories = draw(st.lists(NAMES, max_size=4, unique=True))
+    return Specimen(draw(NAMES), units, fibers, A, T0, params, trajectories)
 
 
 def _same(back: Specimen, spec: Specimen, exact: bool) -> None:
@@ -344,6 +372,9 @@ def _same(back: Specimen, spec: Specimen, exact: bool) -> None:
     assert [f.ref_strain for f in back.fibers] == [f.ref_strain for f in spec.fibers]
     for a, b in zip(back.fibers, spec.fibers):
         assert np.array_equal(a.points, b.points), (a.name, a.points - b.points)
+        # the fiber properties are written so that they read back bit for bit
+        assert (a.stiffness, a.transition_strain, a.damping) == (b.stiffness, b.transition_strain, b.damping)
+    assert back.trajectories == spec.trajectories
     assert list(back.parameters) == list(spec.parameters)
     for T, U in ((back.acquisition_pose, spec.acquisition_pose), (back.sensor_reference, spec.sensor_reference)):
         assert np.array_equal(T[:3, 3], U[:3, 3])
@@ -397,6 +428,8 @@ def test_written_text_is_read_back_or_refused(spec, comment, strain):
     assert back.fibers[0].ref_strain == pytest.approx(strain, rel=1e-14, abs=0)
     for a, b in zip(back.fibers, spec.fibers):
         assert np.array_equal(a.points, b.points)
+        assert (a.stiffness, a.transition_strain, a.damping) == (b.stiffness, b.transition_strain, b.damping)
+    assert back.trajectories == spec.trajectories
 
 
 # ---------------------------------------------------------------------------
@@ -413,3 +446,41 @@ def test_load_missing_path(name):
         load_specimen(str(base) + "/" + name)   # never resolves: base does not exist
     message = str(info.value)
     assert message.startswith(str(base)) and ":0: cannot read" in message, message
+
+
+# ---------------------------------------------------------------------------
+# Fiber properties and trajectory lines in both readers
+
+@bounded(150)
+@given(valid_specimens())
+def test_valid_specimens_c_agrees(cparser, spec):  # noqa: F811  (the imported fixture)
+    """What format_specimen writes (fiber properties and trajectory lines
+    included) is accepted by the C reader too, with the same values."""
+    assert _compare(cparser, format_specimen(spec).encode(), "valid")
+
+
+PROPERTY_TOKENS = st.one_of(
+    st.sampled_from(["stiffness", "transitionStrain", "damping", "Stiffness", "stiffnes", "trajectory",
+                     "0", "-0", "1", "0.06", "0.5", "0.5000000000000001", "1e9", "1000000000.0000001",
+                     "4.9e-324", "-1e-300", "1e400", "nan", "x", "+.5", "5."]),
+    st.floats(-2e9, 2e9).map(repr))
+
+
+@bounded(300)
+@given(st.lists(PROPERTY_TOKENS, max_size=9),
+       st.lists(st.sampled_from(["t", "u", "t/", "", "a b", "T" * 63, "T" * 64]), max_size=4))
+def test_fiber_properties_and_trajectories_c_agrees(cparser, tokens, trajectories):  # noqa: F811
+    """Any tokens after a fiber's REFSTRAIN (keys known or not, repeated,
+    out of range, an odd count) and any trajectory lines: both readers
+    accept or refuse alike, at the same line, with the same message."""
+    text = VALID.replace("fiber B 2 0.02", " ".join(["fiber B 2 0.02", *tokens]))
+    text = text.replace("units mm", "\n".join(["units mm", *(f"trajectory {t}" for t in trajectories)]))
+    data = text.encode()
+    c_err, _ = cparser(data)
+    try:
+        parse_specimen(data, "c.txt")
+        py_err = None
+    except SpecimenError as e:
+        py_err = str(e)
+    assert c_err == py_err
+    _compare(cparser, data, "properties")
