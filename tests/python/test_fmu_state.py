@@ -169,8 +169,22 @@ def poses():
     return prom_poses()
 
 
-def started(version, md, unzipped, poses, solver, name="a", **kw):
-    return Slave(version, md[version], unzipped[version], name).init(solver, poses[0], **kw)
+# The explicit solver's stability limit on the default specimen (12 strands of
+# EA 820 N, a few cm long, in m) at 20 knots per fiber is about 4e-8 s: a
+# communication step of 0.01 s would need more internal steps than the solver
+# allows (it refuses the step with Discard).  With 5 knots per fiber the limit
+# is about 4x longer and the steps are taken.
+EXPLICIT_INTS = {"particlesPerFiber": 5}
+
+
+def solver_ints(solver, ints=None):
+    """The integer parameters a run with the solver needs, and ints."""
+    return {**(EXPLICIT_INTS if solver == EXPLICIT else {}), **(ints or {})}
+
+
+def started(version, md, unzipped, poses, solver, name="a", ints=None, **kw):
+    return Slave(version, md[version], unzipped[version], name).init(
+        solver, poses[0], ints=solver_ints(solver, ints), **kw)
 
 
 def fix_checksum(data):
@@ -192,7 +206,7 @@ def layout(data):
     o["fibers"] = o["section"]
     o["knots"] = o["fibers"] + 4
     o["pose"] = o["knots"] + 4 + 4
-    params = 5 * 4 + 11 * 8                  # ACL_STATE_PARAMS_BYTES
+    params = 5 * 4 + 12 * 8                  # ACL_STATE_PARAMS_BYTES (stiffnessScale after stiffness)
     o["specimen"] = o["pose"] + 96 + params
     (spec_len,) = struct.unpack_from("<I", data, o["specimen"])
     o["model"] = o["specimen"] + 4 + spec_len + 8
@@ -300,23 +314,52 @@ def test_rollback_and_redo(version, solver, md, unzipped, poses):
     s.close()
 
 
+def _straight_specimen(folder):
+    """The default specimen with each fiber the straight strand between its
+    attachments (its reference strain and properties kept): at the
+    acquisition pose every fiber is straight at uniform strain, an
+    equilibrium (a curved fiber's resampled polygon is not)."""
+    try:
+        from aclfiber.specimen import Fiber, load_specimen, write_specimen
+    except ImportError:  # a checkout without the package installed
+        sys.path.insert(0, str(REPO / "python"))
+        from aclfiber.specimen import Fiber, load_specimen, write_specimen
+    spec = load_specimen(SPECIMEN)
+    spec.fibers = [Fiber(f.name, f.points[[0, -1]].copy(), f.ref_strain, f.stiffness,
+                         f.transition_strain, f.damping) for f in spec.fibers]
+    spec.name = "straight"
+    folder.mkdir(parents=True)
+    write_specimen(folder, spec)
+    return folder
+
+
 @pytest.mark.parametrize("version", VERSIONS)
-def test_state_recovers_from_a_discarded_step(version, md, unzipped, poses):
+def test_state_recovers_from_a_discarded_step(version, md, unzipped, tmp_path):
     """A master's retry: the state before a step that was discarded is set,
     and stepping goes on (fmi2SetFMUstate is allowed in 'step failed').  FMI 3
     has no 'step failed': its Discard leaves the FMU in step mode, as it was,
-    so the step may be retried at once."""
-    s = started(version, md, unzipped, poses, QUASISTATIC, ints={"maxIterations": 1})
+    so the step may be retried at once.  On straight fibers at the acquisition
+    pose, which are in equilibrium there, so that maxIterations = 1 is enough
+    to start and to redo the start pose, not for a jump."""
+    folder = _straight_specimen(tmp_path / "straight")
+    s = Slave(version, md[version], unzipped[version], "a")
+    s.enter_init()
+    s.set_int("solver", QUASISTATIC)
+    s.fmu.setString([s.v["specimen"]], [str(folder)])
+    s.set_int("maxIterations", 1)
+    s.fmu.exitInitializationMode()
+    start = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
     before = s.get_state()
     expected = s.outputs()
-    s.set_pose(np.concatenate([[0.01, 0.0, 0.0], poses[0][3:]]))  # a jump of 1 cm
+    # a jump of 1 cm posterior: the slackened strands must bend
+    s.set_pose(np.concatenate([[-0.01, 0.0, 0.0], start[3:]]))
     assert status_of(s.do_step) == 2                               # Discard
     assert bits(s.outputs()) == bits(expected)
     # FMI 2: no stepping in 'step failed'; FMI 3: the same step again, Discard again
     assert status_of(s.do_step) == (ERROR if version == 2 else 2)
     s.set_state(before)
     assert bits(s.outputs()) == bits(expected)
-    s.step(poses[0])                                               # the equilibrium: 1 iteration
+    s.step(start)                                                  # the equilibrium: 1 iteration
     s.free_state(before)
     s.close()
 
@@ -537,18 +580,19 @@ def test_state_of_another_fmu_refused(md, unzipped, poses, tmp_path):
 def test_reset_then_rerun_equals_fresh_instance(version, solver, md, unzipped, poses):
     k, n = STEPS[solver]
     s = Slave(version, md[version], unzipped[version], "s").init(
-        IMPLICIT if solver == QUASISTATIC else QUASISTATIC, poses[3], reals={"stiffness": 1.0e5},
-        ints={"particlesPerFiber": 12})
+        IMPLICIT if solver == QUASISTATIC else QUASISTATIC, poses[3],
+        reals={"stiffness": 1.0e5, "stiffnessScale": 2.0}, ints={"particlesPerFiber": 12})
     s.run(poses[4:10])
     s.fmu.reset()
     s.enter_init()                              # back to the start values
     assert s.get_real("stiffness") == float(next(v for v in md[version].modelVariables
                                                   if v.name == "stiffness").start)
+    assert s.get_real("stiffnessScale") == 1.0
     assert s.get_int("solver") == QUASISTATIC and s.get_int("particlesPerFiber") == 20
     assert s.get_real("time") == 0.0
     s.fmu.exitInitializationMode()
     s.fmu.reset()
-    s.init(solver, poses[0])
+    s.init(solver, poses[0], ints=solver_ints(solver))
     rerun = s.run(poses[1:k + n + 1])
     fresh = started(version, md, unzipped, poses, solver, "fresh")
     assert bits(rerun) == bits(fresh.run(poses[1:k + n + 1]))
