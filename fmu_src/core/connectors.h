@@ -19,7 +19,12 @@
  *                buckles and carries its buckling load (mN), as with the
  *                linear law, instead of being a chain of segments that
  *                shorten at no cost and whose shape bending alone holds
- *                (a singular equilibrium Newton does not converge to).  A
+ *                (a singular equilibrium Newton does not converge to).  The
+ *                toe is soft near e = 0, so a nearly straight slack fiber
+ *                may take up a small slack by shortening its segments
+ *                rather than bending, and carry a little more than its
+ *                Euler load (measured: 37 mN, 2.3 times it, on a 25 mm
+ *                strand of the default specimen; 9 mN with the linear law).  A
  *                single-segment fiber (particlesPerFiber 2) cannot buckle:
  *                it carries nothing in compression, exactly OpenSim's
  *                Blankevoort1991Ligament.

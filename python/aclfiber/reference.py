@@ -9,16 +9,19 @@ definition (README "The model"):
   chord length (scipy ``CubicSpline(bc_type='natural')``), whose arc length
   (scipy ``quad``) is divided into M - 1 equal parts; the M knots are the
   spline points there (``brentq`` inverts the arc length), the end knots the
-  end points exactly.  Segment rest lengths d0 = knot spacing / (1 + the
-  fiber's reference strain); rest angles phi0 = the angle between
-  consecutive knot segments (0 below 1e-6 rad: a straight fiber); segment
-  stiffness lambda = stiffness (M - 1) / N; bending stiffness
-  kb = bendingStiffness / mean(d0 of the knot's two segments).  Knot 1 is
+  end points exactly.  Segment rest lengths d0 = the spline's length / (1 +
+  the fiber's reference strain) / (M - 1), the same for every segment; rest
+  angles phi0 = the angle between consecutive knot segments (0 below 1e-6
+  rad: a straight fiber); segment stiffness lambda = stiffnessScale EA / d0,
+  EA the fiber's own `stiffness` (N per unit strain) or stiffness L0 / N;
+  the fiber's own transition strain or the parameter's; bending stiffness
+  kb = bendingStiffness / d0.  Knot 1 is
   fixed in the femur frame; knot M is fixed in the tibia frame at
   p = A^-1 x_M (A the acquisition pose) and placed at x = r + R p for a pose.
 * **Energy** (:func:`fiber_energy_expr`): axial, linear
-  lambda/2 (d - d0)^2, or Blankevoort (toe region e^3, then linear, zero in
-  compression); bending kb/2 (A - A0)^2 / (A + 3 A0), A = phi^2, A0 = phi0^2
+  lambda/2 (d - d0)^2, or Blankevoort (toe region e^3, then linear; in
+  compression zero for a single-segment fiber, else the same law mirrored,
+  E(-e) = E(e)); bending kb/2 (A - A0)^2 / (A + 3 A0), A = phi^2, A0 = phi0^2
   (kb/2 A for a straight rest shape), phi the angle between the two segments
   of an interior knot.  A is computed as phi^2 = atan2(|a x b|, a.b)^2 away
   from straight, and by its power series in y = 1 - cos(phi) = |u - v|^2 / 2
@@ -88,8 +91,8 @@ SHAPE_POINTS = 11                   # fiber[i].shape: fractions 0, 0.1, ..., 1
 INIT_STRAIGHT, INIT_REST = "straight", "rest"
 _SERIES_Y = 1e-3                    # 1 - cos(phi) below which A(y) is a series (phi < 0.045)
 _SERIES_TERMS = 7                   # the next term is < 1e-22 of the sum there
-_PARAMETERS = ("particlesPerFiber", "stiffness", "bendingStiffness", "axialLaw",
-               "transitionStrain")
+_PARAMETERS = ("particlesPerFiber", "stiffness", "stiffnessScale", "bendingStiffness",
+               "axialLaw", "transitionStrain")
 
 Pose = Union[np.ndarray, Sequence[float]]
 
@@ -119,8 +122,8 @@ class RestModel:
     tibia_local: np.ndarray
     ref_strain: np.ndarray
     spline_length: np.ndarray
+    transition_strain: np.ndarray   # (N,)
     axial_law: int = LINEAR
-    transition_strain: float = 0.06
 
     @property
     def n_fibers(self) -> int:
@@ -170,6 +173,7 @@ def fmu_parameters(fmu_path: Union[str, Path], specimen: Any,
                   if k in _PARAMETERS})
     return {"particlesPerFiber": int(start["particlesPerFiber"]),
             "stiffness": float(start["stiffness"]),
+            "stiffnessScale": float(start["stiffnessScale"]),
             "bendingStiffness": float(start["bendingStiffness"]),
             "axialLaw": int(start["axialLaw"]),
             "transitionStrain": float(start["transitionStrain"])}
@@ -286,19 +290,21 @@ def _bend_angle(a: np.ndarray, b: np.ndarray) -> float:
 def build_rest(specimen: Any, params: Mapping[str, Any]) -> RestModel:
     """The rest model of a specimen (a :class:`aclfiber.specimen.Specimen` or
     its folder/file) for the FMU parameters ``params`` (see
-    :func:`fmu_parameters`: particlesPerFiber, stiffness, bendingStiffness,
-    axialLaw, transitionStrain)."""
+    :func:`fmu_parameters`: particlesPerFiber, stiffness, stiffnessScale
+    (default 1), bendingStiffness, axialLaw, transitionStrain)."""
     from .specimen import load_specimen
 
     if not hasattr(specimen, "fibers"):
         specimen = load_specimen(specimen)
     M = int(params["particlesPerFiber"])
     N = len(specimen.fibers)
-    lam = float(params["stiffness"]) * (M - 1) / N
     EI = float(params["bendingStiffness"])
+    scale = float(params.get("stiffnessScale", 1.0))
     A = np.asarray(specimen.acquisition_pose, dtype=float)
     knots = np.empty((N, M, 3))
     d0 = np.empty((N, M - 1))
+    k = np.empty((N, M - 1))
+    et = np.empty(N)
     phi0 = np.zeros((N, max(M - 2, 0)))
     kb = np.zeros((N, max(M - 2, 0)))
     lengths = np.empty(N)
@@ -309,18 +315,22 @@ def build_rest(specimen: Any, params: Mapping[str, Any]) -> RestModel:
         x = resample_spline(fiber.points, M)
         knots[f] = x
         seg = np.diff(x, axis=0)
-        d0[f] = np.linalg.norm(seg, axis=1) / (1.0 + strains[f])
+        rest = sp.length / (1.0 + strains[f])
+        d0[f] = rest / (M - 1)
+        ea = fiber.stiffness if fiber.stiffness is not None else float(params["stiffness"]) * rest / N
+        k[f] = scale * ea / d0[f]
+        et[f] = (fiber.transition_strain if fiber.transition_strain is not None
+                 else float(params["transitionStrain"]))
         for j in range(1, M - 1):
             angle = _bend_angle(seg[j - 1], seg[j])
             phi0[f, j - 1] = 0.0 if angle < STRAIGHT_ANGLE else angle
-            kb[f, j - 1] = EI / (0.5 * (d0[f, j - 1] + d0[f, j]))
+            kb[f, j - 1] = EI / d0[f, j]
     femur = knots[:, 0].copy()
     tibia_local = (knots[:, -1] - A[:3, 3]) @ A[:3, :3]   # R^T (x - r), row-wise
     return RestModel(names=tuple(f.name for f in specimen.fibers), knots=knots, d0=d0,
-                     k=np.full((N, M - 1), lam), phi0=phi0, kb=kb, femur=femur,
+                     k=k, phi0=phi0, kb=kb, femur=femur,
                      tibia_local=tibia_local, ref_strain=strains, spline_length=lengths,
-                     axial_law=int(params["axialLaw"]),
-                     transition_strain=float(params["transitionStrain"]))
+                     transition_strain=et, axial_law=int(params["axialLaw"]))
 
 
 # ---------------------------------------------------------------------------
@@ -360,11 +370,12 @@ def fiber_energy_expr(ca: Any, x: Any, d0: Any, k: Any, phi0: Any, kb: Any, law:
             E += 0.5 * k[s] * (d - d0[s]) ** 2
         elif law == BLANKEVOORT:
             e = (d - d0[s]) / d0[s]
+            a = ca.fabs(e) if M > 2 else e   # M > 2: compression mirrors tension
             K = k[s] * d0[s]
-            toe = d0[s] * K * e ** 3 / (6.0 * et)
-            q = e - 0.5 * et
+            toe = d0[s] * K * a ** 3 / (6.0 * et)
+            q = a - 0.5 * et
             lin = d0[s] * K * (et * et / 6.0 + 0.5 * q * q - et * et / 8.0)
-            E += ca.if_else(e <= 0, 0.0, ca.if_else(e < et, toe, lin))
+            E += ca.if_else(a <= 0, 0.0, ca.if_else(a < et, toe, lin))
         else:
             raise ValueError(f"unknown axial law {law}")
     for j in range(1, M - 1):
@@ -431,7 +442,7 @@ def fiber_solver(M: int, law: int, tol: float = 1e-12, max_iter: int = 3000) -> 
 def _fiber_params(rest: RestModel, f: int, knots: np.ndarray) -> np.ndarray:
     """The NLP parameters of fiber f with the insertions of its knots (M, 3)."""
     return np.concatenate([knots[0], knots[-1], rest.d0[f], rest.k[f], rest.phi0[f],
-                           rest.kb[f], [rest.transition_strain]])
+                           rest.kb[f], [rest.transition_strain[f]]])
 
 
 # ---------------------------------------------------------------------------
@@ -668,8 +679,10 @@ def fiber_force(rest: RestModel, knots: np.ndarray) -> np.ndarray:
     if rest.axial_law == LINEAR:
         return k * (d - d0)
     e, et = (d - d0) / d0, rest.transition_strain
+    a = np.abs(e) if rest.n_knots > 2 else e   # M > 2: compression mirrors tension
     K = k * d0
-    return np.where(e <= 0, 0.0, np.where(e < et, K * e * e / (2 * et), K * (e - 0.5 * et)))
+    f = np.where(a <= 0, 0.0, np.where(a < et, K * a * a / (2 * et), K * (a - 0.5 * et)))
+    return np.sign(e) * f
 
 
 def align_about_chord(x: np.ndarray, target: np.ndarray) -> Tuple[np.ndarray, float]:

@@ -128,17 +128,28 @@ def test_ligament_force_is_norm_of_tibia_force(prom2):
                                atol=1e-12 * max(norm.max(), 1e-300))
 
 
-def test_compressed_fibers_are_buckled(prom2, params):
+@pytest.fixture(scope="module")
+def prom_linear():
+    require_fmus()
+    return prom.run_prom(SPECIMEN, FMU2, params={"axialLaw": "linear"})
+
+
+def test_compressed_fibers_are_buckled(prom_linear):
     # The linear axial law (the paper's) resists compression, so a slack fiber
     # bends; it can then carry no more compression than the buckling load of
     # a pinned strut of its rest length, pi^2 EI / L0^2 (the ends have no
     # bending connector); the post-buckled elastica needs a little more, so
-    # the bound is twice that.  L0 = length / (1 + strain).
+    # the bound is twice that.  L0 = length / (1 + strain).  (Under the
+    # specimen's own Blankevoort law a nearly straight slack fiber may take up
+    # its slack in the soft toe of its segments' compression instead, and
+    # carry a little more: see connectors.h.)
+    params = prom_linear.dtype.metadata["parameters"]
+    assert int(params["axialLaw"]) == 1
     ei = float(params["bendingStiffness"])
     tol = float(params["tolerance"])
-    for i in range(1, fiber_count(prom2) + 1):
-        force = prom2[f"fiber[{i}].force"]
-        rest = prom2[f"fiber[{i}].length"] / (1.0 + prom2[f"fiber[{i}].strain"])
+    for i in range(1, fiber_count(prom_linear) + 1):
+        force = prom_linear[f"fiber[{i}].force"]
+        rest = prom_linear[f"fiber[{i}].length"] / (1.0 + prom_linear[f"fiber[{i}].strain"])
         euler = np.pi ** 2 * ei / rest ** 2
         assert np.all(force >= -2.0 * euler - tol), \
             f"fiber {i}: compression {-force.min():.3g} N > 2 x Euler load {2 * euler.max():.3g} N"

@@ -1,7 +1,8 @@
 """The FMU's quasistatic equilibria against an independent implementation of
 the model's elastic energy (python/aclfiber/reference.py: casadi, IPOPT).
 
-At PROM poses 0, 30, 60, 90 and 120 deg the FMU (quasistatic, tolerance
+At poses 0, 30, 60, 75 and 90 deg of the default trajectory (JAM's passive
+flexion) the FMU (quasistatic, tolerance
 1e-10 N) is opened at the pose and its knots are read from its serialized
 state; IPOPT then solves the same equilibria from its own starting points:
 taut fibers from the straight line between the insertions, slack ones from
@@ -34,7 +35,7 @@ import pytest
 
 from fmus import FMU2, SPECIMEN, missing, require
 
-DEGREES = (0, 30, 60, 90, 120)
+DEGREES = (0, 30, 60, 75, 90)
 FMU_TOL = 1e-10        # N, the FMU's `tolerance`: largest free-knot force
 POS_TOL = 1e-8         # m
 FORCE_TOL = 1e-6       # N
@@ -124,9 +125,10 @@ def cases(ref, rest, poses):
 
 
 def test_rest_discretization(ref, rest, specimen, poses):
-    """Knots equally spaced along each fiber's spline; rest lengths and rest
-    knots those of the FMU (at the acquisition pose, which is pose 0 here
-    and where every fiber is in equilibrium as digitized)."""
+    """Knots equally spaced along each fiber's spline; rest lengths (the
+    spline's over 1 + REFSTRAIN, equal segments) and stiffness (the fiber's
+    EA over the segment rest length) those of the FMU; at the acquisition
+    pose (pose 0 here) the straight fibers are at rest on their knots."""
     from aclfiber.specimen import spline_length
 
     M = rest.n_knots
@@ -134,19 +136,21 @@ def test_rest_discretization(ref, rest, specimen, poses):
         L, arcs = ref.spline_arc_lengths(fiber.points, M)
         assert abs(L - spline_length(fiber.points)) <= 1e-12 * L
         assert np.max(np.abs(arcs / (L / (M - 1)) - 1.0)) <= 1e-9, fiber.name
-        digitized = rest.d0[f].sum() * (1.0 + rest.ref_strain[f])  # polyline through the knots
+        assert np.allclose(rest.d0[f], L / (1.0 + rest.ref_strain[f]) / (M - 1), rtol=1e-12, atol=0)
+        polyline = np.linalg.norm(np.diff(rest.knots[f], axis=0), axis=1).sum()
         if np.all(rest.phi0[f] == 0.0):   # straight: the polyline is the spline
-            assert abs(digitized / L - 1.0) <= 1e-9, fiber.name
+            assert abs(polyline / L - 1.0) <= 1e-9, fiber.name
         else:                              # curved: chords shorter than arcs by O(h^2)
-            assert 0.0 < 1.0 - digitized / L < 1e-3, fiber.name
+            assert 0.0 < 1.0 - polyline / L < 1e-3, fiber.name
+        assert np.allclose(rest.k[f] * rest.d0[f], fiber.stiffness, rtol=1e-15, atol=0)
+        assert np.all(rest.transition_strain[f] == fiber.transition_strain)
     params = ref.fmu_parameters(FMU2, specimen)
-    assert params["stiffness"] == specimen.parameters["stiffness"]  # the specimen's line wins
-    assert np.allclose(rest.k, params["stiffness"] * (M - 1) / rest.n_fibers, rtol=1e-15, atol=0)
-    assert np.allclose(rest.kb, params["bendingStiffness"] / (0.5 * (rest.d0[:, 1:] + rest.d0[:, :-1])),
-                       rtol=1e-15, atol=0)
+    assert np.allclose(rest.kb, params["bendingStiffness"] / rest.d0[:, 1:], rtol=1e-15, atol=0)
     assert np.array_equal(poses[0], np.array([0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1.0]))
     fmu = run_fmu(ref, rest, poses[0])
-    assert np.max(np.abs(fmu["knots"] - rest.knots)) <= 1e-12
+    straight = np.all(rest.phi0 == 0.0, axis=1)
+    assert straight.any() and not straight.all()
+    assert np.max(np.abs(fmu["knots"][straight] - rest.knots[straight])) <= 1e-12
     fmu_rest = fmu["length"] / (1.0 + fmu["strain"])
     assert np.max(np.abs(fmu_rest / rest.rest_length - 1.0)) <= 1e-12
 
@@ -158,10 +162,11 @@ def numpy_energy(rest, x, f):
     d0, k = rest.d0[f], rest.k[f]
     if rest.axial_law == 1:
         E = np.sum(0.5 * k * (d - d0) ** 2)
-    else:
-        e, et, K = (d - d0) / d0, rest.transition_strain, k * d0
-        E = np.sum(np.where(e <= 0, 0.0, np.where(
-            e < et, d0 * K * e ** 3 / (6 * et), d0 * K * (et ** 2 / 24 + 0.5 * (e - et / 2) ** 2))))
+    else:  # Blankevoort; compression mirrors tension where the fiber has free knots
+        e, et, K = (d - d0) / d0, rest.transition_strain[f], k * d0
+        a = np.abs(e) if len(x) > 2 else e
+        E = np.sum(np.where(a <= 0, 0.0, np.where(
+            a < et, d0 * K * a ** 3 / (6 * et), d0 * K * (et ** 2 / 24 + 0.5 * (a - et / 2) ** 2))))
     for j in range(1, len(x) - 1):
         c = seg[j - 1] @ seg[j] / (d[j - 1] * d[j])
         A, A0 = math.acos(min(1.0, c)) ** 2, rest.phi0[f, j - 1] ** 2
@@ -180,16 +185,16 @@ def central_differences(ref, rest, knots, f, h):
     return out
 
 
-@pytest.mark.parametrize("law, stiffness", [(1, 347079.306), (2, 347079.306), (1, 1e-3)])
-def test_energy_and_gradient(ref, specimen, law, stiffness):
+@pytest.mark.parametrize("law, scale", [(1, 1.0), (2, 1.0), (1, 3e-9)])
+def test_energy_and_gradient(ref, specimen, law, scale):
     """The casadi energy equals the numpy formula, and its gradient central
     differences, at random configurations near rest (angles on both sides
     of the series/atan2 switch at 0.045 rad, segments stretched and
     compressed: every branch of both axial laws), for a straight and a
-    curved fiber; the low stiffness makes bending dominate."""
-    rest = ref.build_rest(specimen, {"particlesPerFiber": 20, "stiffness": stiffness,
-                                     "bendingStiffness": 1e-6, "axialLaw": law,
-                                     "transitionStrain": 0.06})
+    curved fiber; the low stiffness scale makes bending dominate."""
+    rest = ref.build_rest(specimen, {"particlesPerFiber": 20, "stiffness": 75000.0,
+                                     "stiffnessScale": scale, "bendingStiffness": 1e-6,
+                                     "axialLaw": law, "transitionStrain": 0.06})
     straight = ref.free_knot_forces(rest, rest.knots)[5]   # exactly straight: the series
     assert np.all(np.isfinite(straight))
     rng = np.random.default_rng(7)
@@ -253,13 +258,14 @@ def test_poses_have_taut_and_buckled_fibers(ref, rest, cases):
     assert both and taut >= 1 and buckled >= 10
 
 
-@pytest.mark.parametrize("deg", [0, 120])
-def test_blankevoort_taut_fibers_match(ref, specimen, poses, deg):
-    """axialLaw = blankevoort: the taut fibers (toe region here) agree; the
-    slack ones carry nothing (no compression) in both."""
-    params = ref.fmu_parameters(FMU2, specimen, {"axialLaw": 2})
+@pytest.mark.parametrize("deg", [0, 90])
+def test_linear_law_fibers_match(ref, specimen, poses, deg):
+    """axialLaw = linear (the specimen's default is blankevoort): the taut
+    fibers agree; the slack ones carry only their buckling load (mN) in
+    both."""
+    params = ref.fmu_parameters(FMU2, specimen, {"axialLaw": 1})
     rest = ref.build_rest(specimen, params)
-    fmu = run_fmu(ref, rest, poses[deg], axialLaw=2)
+    fmu = run_fmu(ref, rest, poses[deg], axialLaw=1)
     guess = ref.guess_from(rest, poses[deg], fmu["knots"], scale=1e-4, seed=deg)
     knots, info = ref.equilibrium(rest, poses[deg], guess, tol=1e-12)
     assert np.all(info.converged)
@@ -269,4 +275,4 @@ def test_blankevoort_taut_fibers_match(ref, specimen, poses, deg):
     err = np.max(np.abs(ref.shape_points(knots[taut]) - fmu["shape"][taut]))
     assert err <= POS_TOL
     assert np.max(np.abs(ref.fiber_force(rest, knots) - fmu["force"])) <= FORCE_TOL
-    assert np.all(np.abs(fmu["force"][~taut]) <= FORCE_TOL)
+    assert np.all(np.abs(fmu["force"][~taut]) <= 0.1)
