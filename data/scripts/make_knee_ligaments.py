@@ -5,7 +5,7 @@ Source: the `Blankevoort1991Ligament` objects of models/lenhart2015/
 lenhart2015.osim of the OpenSim JAM repository (clnsmith/opensim-jam, Apache
 License 2.0; Lenhart et al. 2015, Ann Biomed Eng 43:2675-2685; Smith et al.
 2016, J Biomech Eng 138:021017), as excerpted unchanged in value into
-/work/shared/reference/opensim_jam_lenhart2015/lenhart2015_knee_excerpt.xml.
+../shared/reference/opensim_jam_lenhart2015/lenhart2015_knee_excerpt.xml.
 
 Kept: every ligament whose path is one point in femur_distal_r followed by
 one point in tibia_proximal_r, i.e. that crosses the tibiofemoral joint
@@ -31,13 +31,16 @@ Run:  python data/scripts/make_knee_ligaments.py [--excerpt PATH]
 from __future__ import annotations
 
 import argparse
-import xml.etree.ElementTree as ET
+import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
-EXCERPT = Path("/work/shared/reference/opensim_jam_lenhart2015/lenhart2015_knee_excerpt.xml")
+sys.path.insert(0, str(ROOT / "python"))
+
+from aclfiber import jam  # noqa: E402
+
+EXCERPT = jam.reference_dir() / jam.EXCERPT
 OUT = ROOT / "fmu_src" / "knee"
-DEFAULT_TRANSITION_STRAIN = 0.06  # OpenSim Blankevoort1991Ligament default
 FRAMES = ["femur_distal_r", "tibia_proximal_r"]
 
 
@@ -45,28 +48,17 @@ def read_strands(excerpt: Path):
     """(kept, left_out): kept as dicts in the excerpt's order, left_out as
     (name, reason)."""
     kept, left = [], []
-    for lig in ET.parse(excerpt).getroot().iter("Blankevoort1991Ligament"):
-        name = lig.get("name")
-        points = [(p.find("socket_parent_frame").text.rsplit("/", 1)[-1],
-                   [float(x) for x in p.find("location").text.split()])
-                  for p in lig.iter("PathPoint")]
-        frames = [f for f, _ in points]
-        if name.startswith("ACL"):
-            left.append((name, "the ACL: the ACL FMU"))
+    for lig in jam.read_ligaments(excerpt):
+        if lig.name.startswith("ACL"):
+            left.append((lig.name, "the ACL: the ACL FMU"))
             continue
-        if frames != FRAMES:
-            left.append((name, "path in " + ", ".join(frames)))
+        if list(lig.frames) != FRAMES:
+            left.append((lig.name, "path in " + ", ".join(lig.frames)))
             continue
-        et = lig.find("transition_strain")
-        kept.append({
-            "name": name,
-            "femur": points[0][1],
-            "tibia": points[1][1],
-            "stiffness": float(lig.find("linear_stiffness").text),
-            "slack": float(lig.find("slack_length").text),
-            "transition": float(et.text) if et is not None else DEFAULT_TRANSITION_STRAIN,
-            "wraps": [w.find("wrap_object").text for w in lig.iter("PathWrap")],
-        })
+        kept.append({"name": lig.name, "femur": [float(x) for x in lig.femur],
+                     "tibia": [float(x) for x in lig.tibia],
+                     "stiffness": lig.stiffness, "slack": lig.slack_length,
+                     "transition": lig.transition_strain, "wraps": list(lig.wraps)})
     return kept, left
 
 

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
@@ -32,20 +31,18 @@ from scipy.optimize import brentq
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "python"))
 
-from aclfiber.jam import load_states  # noqa: E402
+from aclfiber.jam import EXCERPT, OPENSIM_TRANSITION_STRAIN, load_states, read_ligaments, reference_dir  # noqa: E402
 from aclfiber.specimen import Fiber, Specimen, load_specimen, spline_length, write_specimen  # noqa: E402
 from aclfiber.trajectory import load_trajectory, write_trajectory  # noqa: E402
 
 OUT = ROOT / "data" / "specimens" / "human_lenhart2015"
-SOURCE = ROOT.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
-EXCERPT = "lenhart2015_knee_excerpt.xml"
+SOURCE = reference_dir()
 # trajectory name -> JAM states file; the first is the specimen's default PROM
 TRAJECTORIES = {
     "passive_flexion": "passive_flexion_knee.csv",
     "anterior_laxity": "anterior_laxity_knee.csv",
     "anterior_laxity_acld": "anterior_laxity_acld_knee.csv",
 }
-OPENSIM_TRANSITION_STRAIN = 0.06   # Blankevoort1991Ligament default
 OPENSIM_DAMPING_COEFFICIENT = 0.003  # s, Blankevoort1991Ligament default (normalized)
 BLANKEVOORT = 2                    # the FMU's axialLaw enumeration value
 BOW_POINTS = 9                     # points of a bowed (slack) strand
@@ -56,22 +53,14 @@ def strands(excerpt: Path) -> list:
     """The ACL strands of the excerpt: name (PL1.., AM1..), femoral and tibial
     attachment (m), linear_stiffness, slack_length, transition strain."""
     out = []
-    for lig in ET.parse(excerpt).getroot().iter("Blankevoort1991Ligament"):
-        name = lig.get("name")
-        if not name.startswith("ACL"):
+    for lig in read_ligaments(excerpt):
+        if not lig.name.startswith("ACL"):
             continue
-        points = {}
-        for pp in lig.iter("PathPoint"):
-            frame = pp.findtext("socket_parent_frame").rsplit("/", 1)[-1]
-            points[frame] = np.array([float(t) for t in pp.findtext("location").split()])
-        if set(points) != {"femur_distal_r", "tibia_proximal_r"} or lig.find(".//PathWrap") is not None:
-            raise ValueError(f"{name}: expected one femoral and one tibial path point, no wrapping")
-        et = lig.findtext("transition_strain")
-        out.append(dict(name=name[3:].upper(), femur=points["femur_distal_r"],
-                        tibia=points["tibia_proximal_r"],
-                        stiffness=float(lig.findtext("linear_stiffness")),
-                        slack=float(lig.findtext("slack_length")),
-                        transition=float(et) if et else OPENSIM_TRANSITION_STRAIN))
+        if sorted(lig.frames) != ["femur_distal_r", "tibia_proximal_r"] or lig.wraps:
+            raise ValueError(f"{lig.name}: expected one femoral and one tibial path point, no wrapping")
+        out.append(dict(name=lig.name[3:].upper(), femur=lig.femur, tibia=lig.tibia,
+                        stiffness=lig.stiffness, slack=lig.slack_length,
+                        transition=lig.transition_strain))
     if len(out) != 12:
         raise ValueError(f"{excerpt}: {len(out)} ACL strands, expected 12")
     return out

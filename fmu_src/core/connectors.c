@@ -16,32 +16,22 @@ void acl_axial_eval(const AclAxial *c, double d, double *energy, double *f, doub
         return;
     }
     double k = c->lambda * c->d0, e = s / c->d0, et = c->et;
-    if (e < 0.0 && c->buckles) { /* shortening: the toe law mirrored (connectors.h) */
-        double a = -e;
-        if (a < et) {
-            *energy = c->d0 * k * a * a * a / (6.0 * et);
-            *f = -k * a * a / (2.0 * et);
-            *dfdd = c->lambda * a / et;
-        } else {
-            double q = a - 0.5 * et;
-            *energy = c->d0 * k * (et * et / 6.0 + 0.5 * q * q - et * et / 8.0);
-            *f = -k * q;
-            *dfdd = c->lambda;
-        }
-    } else if (e <= 0.0) {
+    double a = c->buckles ? fabs(e) : e; /* shortening of a buckling segment mirrors lengthening */
+    if (a <= 0.0) {
         *energy = 0.0;
         *f = 0.0;
         *dfdd = 0.0;
-    } else if (e < et) {
-        *energy = c->d0 * k * e * e * e / (6.0 * et);
-        *f = k * e * e / (2.0 * et);
-        *dfdd = c->lambda * e / et;
+    } else if (a < et) {
+        *energy = c->d0 * k * a * a * a / (6.0 * et);
+        *f = k * a * a / (2.0 * et);
+        *dfdd = c->lambda * a / et;
     } else {
-        double q = e - 0.5 * et;
+        double q = a - 0.5 * et;
         *energy = c->d0 * k * (et * et / 6.0 + 0.5 * q * q - et * et / 8.0);
         *f = k * q;
         *dfdd = c->lambda;
     }
+    if (c->buckles && e < 0.0) *f = -*f; /* f odd, energy and stiffness even in e */
 }
 
 double acl_axial_connector(const AclAxial *c, const double xa[3], const double xb[3],

@@ -1426,7 +1426,7 @@ static AclModel *construct(const AclSpecimen *s, const AclParams *p, const AclLo
         double segRest = rest / (M - 1);
         for (int j = 0; j < M - 1; j++) {
             double d = v3_dist(xf + 3 * j, xf + 3 * (j + 1));
-            if (!(d > 0.0) || !isfinite(d) || !(segRest > 0.0) || !isfinite(segRest)) {
+            if (!(d > 0.0) || !isfinite(d)) {
                 snprintf(err, errLen, "fiber %d (%s): resampled knots %d and %d coincide", f + 1, fd->name, j + 1, j + 2);
                 acl_model_free(m);
                 return NULL;
@@ -1446,14 +1446,13 @@ static AclModel *construct(const AclSpecimen *s, const AclParams *p, const AclLo
             ax->et = fd->given & ACL_FIBER_TRANSITION_STRAIN ? fd->transitionStrain : p->transitionStrain;
         }
         for (int j = 1; j < M - 1; j++) {
-            double lbar = segRest;
             /* A straight digitized fiber resamples to angles of ~1e-16 rad;
              * taken as exactly straight, since the bending law has structure
              * on the scale of phi0 (connectors.h) that rounding should not set. */
             double phi0 = acl_bend_angle(xf + 3 * (j - 1), xf + 3 * j, xf + 3 * (j + 1));
             m->phi0[f * M + j] = phi0 < ACL_STRAIGHT_ANGLE ? 0.0 : phi0;
-            m->kb[f * M + j] = p->bendingStiffness / lbar;  /* EI / l: resolution independent */
-            m->mub[f * M + j] = p->bendingDamping / lbar;
+            m->kb[f * M + j] = p->bendingStiffness / segRest;  /* EI / l: resolution independent */
+            m->mub[f * M + j] = p->bendingDamping / segRest;
         }
         acl_pose_apply_inverse(s->acquisitionPose, xf + 3 * (M - 1), m->tibiaLocal + 3 * f);
     }

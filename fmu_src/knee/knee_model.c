@@ -326,19 +326,10 @@ double knee_restraint_law(const KneeRestraint *r, double u, double *dfdu, double
 double knee_strand_law(double stiffness, double slackLength, double transitionStrain, double length, double *dfdl,
                        double *energy)
 {
-    double k = stiffness, et = transitionStrain, e = (length - slackLength) / slackLength, f, d, w;
-    if (!(e > 0.0))
-        f = d = w = 0.0;
-    else if (e < et) {
-        f = k * e * e / (2.0 * et);
-        d = k * e / et;
-        w = k * e * e * e / (6.0 * et);
-    } else {
-        f = k * (e - 0.5 * et);
-        d = k;
-        w = k * (et * et / 6.0 + 0.5 * e * (e - et));
-    }
-    if (dfdl) *dfdl = d / slackLength;
+    /* the restraint law in strain: toe transitionStrain, k per unit strain */
+    const KneeRestraint inStrain = {0.0, transitionStrain, stiffness};
+    double dfde, w, f = knee_restraint_law(&inStrain, (length - slackLength) / slackLength, &dfde, &w);
+    if (dfdl) *dfdl = dfde / slackLength;
     if (energy) *energy = w * slackLength;
     return f;
 }

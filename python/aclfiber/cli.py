@@ -200,9 +200,9 @@ def cmd_drawer(args):
 
 def _drawer_jam(args, knee, acl):
     """aclfiber drawer --jam: OpenSim JAM's anterior laxity scene (jam_drawer)."""
-    from . import jam_drawer
+    from . import jam, jam_drawer
 
-    ref = Path(args.jam_data) if args.jam_data else jam_drawer.REFERENCE_DIR
+    ref = Path(args.jam_data) if args.jam_data else jam.reference_dir()
     if not (ref / jam_drawer.LOAD_CSV).exists():
         raise UsageError(f"JAM reference data not found in {ref} (--jam-data DIR)")
     if not args.step > 0:
@@ -409,8 +409,8 @@ def make_parser():
                          "knee's lenhart2015 ligament strands), intact and ACL-deficient, "
                          "reported next to JAM's; --flexion, --load, --time do not apply")
     dr.add_argument("--jam-data", metavar="DIR",
-                    help="folder of the JAM reference data (default "
-                         "/work/shared/reference/opensim_jam_lenhart2015)")
+                    help="folder of the JAM reference data (default $ACL_JAM_REFERENCE, else "
+                         "../shared/reference/opensim_jam_lenhart2015 beside the repository)")
     dr.add_argument("--stability", action="store_true",
                     help="also sweep the communication step for each coupling scheme and "
                          "report the largest stable one (stable_steps.json, .txt)")

@@ -16,15 +16,72 @@ CustomJoint built from the excerpt.
 from __future__ import annotations
 
 import csv
+import os
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Union
+from typing import Optional, Tuple, Union
 
 import numpy as np
 
 from .trajectory import pose, rot_x, rot_y, rot_z
 
 COORDINATES = ("knee_flex_r", "knee_add_r", "knee_rot_r", "knee_tx_r", "knee_ty_r", "knee_tz_r")
+EXCERPT = "lenhart2015_knee_excerpt.xml"
+OPENSIM_TRANSITION_STRAIN = 0.06   # Blankevoort1991Ligament's default transition_strain
+
+
+def reference_dir() -> Path:
+    """The shared OpenSim JAM lenhart2015 reference data: $ACL_JAM_REFERENCE,
+    else ../shared/reference/opensim_jam_lenhart2015 beside the repository."""
+    if os.environ.get("ACL_JAM_REFERENCE"):
+        return Path(os.environ["ACL_JAM_REFERENCE"])
+    from .build import repo_root
+
+    root = repo_root() or Path.cwd()
+    return root.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
+
+
+@dataclass(frozen=True)
+class Ligament:
+    """One Blankevoort1991Ligament of the excerpt: its path points (m) in the
+    frames they are given in, linear_stiffness (N per unit strain),
+    slack_length (m), transition_strain (OpenSim's default where absent) and
+    the wrap objects of its path (JAM's; not modelled here)."""
+
+    name: str
+    frames: Tuple[str, ...]
+    points: Tuple[np.ndarray, ...]
+    stiffness: float
+    slack_length: float
+    transition_strain: float
+    wraps: Tuple[str, ...]
+
+    @property
+    def femur(self) -> np.ndarray:
+        return self.points[self.frames.index("femur_distal_r")]
+
+    @property
+    def tibia(self) -> np.ndarray:
+        return self.points[self.frames.index("tibia_proximal_r")]
+
+
+def read_ligaments(excerpt: Optional[Union[str, Path]] = None) -> list:
+    """Every Blankevoort1991Ligament of lenhart2015_knee_excerpt.xml (default:
+    the one in :func:`reference_dir`), in the file's order."""
+    out = []
+    for lig in ET.parse(excerpt or reference_dir() / EXCERPT).getroot().iter("Blankevoort1991Ligament"):
+        pps = list(lig.iter("PathPoint"))
+        et = lig.findtext("transition_strain")
+        out.append(Ligament(
+            name=lig.get("name"),
+            frames=tuple(p.findtext("socket_parent_frame").rsplit("/", 1)[-1] for p in pps),
+            points=tuple(np.array([float(x) for x in p.findtext("location").split()]) for p in pps),
+            stiffness=float(lig.findtext("linear_stiffness")),
+            slack_length=float(lig.findtext("slack_length")),
+            transition_strain=float(et) if et else OPENSIM_TRANSITION_STRAIN,
+            wraps=tuple(w.findtext("wrap_object") for w in lig.iter("PathWrap"))))
+    return out
 
 
 def knee_pose(flex: float, add: float, rot: float, tx: float, ty: float, tz: float) -> np.ndarray:

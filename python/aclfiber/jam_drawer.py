@@ -40,7 +40,6 @@ import csv
 import json
 import math
 import re
-import xml.etree.ElementTree as ET
 from pathlib import Path
 from typing import Optional
 
@@ -48,11 +47,9 @@ import numpy as np
 
 from . import couple, jam
 
-REFERENCE_DIR = Path("/work/shared/reference/opensim_jam_lenhart2015")
 INTACT_CSV = "anterior_laxity_knee.csv"
 ACLD_CSV = "anterior_laxity_acld_knee.csv"
 LOAD_CSV = "anterior_laxity_load.csv"
-EXCERPT = "lenhart2015_knee_excerpt.xml"
 
 # JAM's published figures for the scene (OpenSim JAM lenhart2015, anterior
 # laxity simulation): 100 N anterior force at 25 deg.
@@ -85,7 +82,7 @@ HAND_CHOSEN = ("contact",)
 
 
 def _ref(name: str, reference_dir=None) -> Path:
-    return Path(reference_dir or REFERENCE_DIR) / name
+    return Path(reference_dir or jam.reference_dir()) / name
 
 
 def load_force(reference_dir=None):
@@ -113,18 +110,9 @@ def ligaments(reference_dir=None, prefix="ACL"):
     """The excerpt's Blankevoort1991Ligament strands whose name starts with
     prefix: (name, femur point, tibia point, stiffness, slack length,
     transition strain)."""
-    out = []
-    for lig in ET.parse(_ref(EXCERPT, reference_dir)).getroot().iter("Blankevoort1991Ligament"):
-        if not lig.get("name").startswith(prefix):
-            continue
-        pts = {p.find("socket_parent_frame").text.rsplit("/", 1)[-1]:
-               np.array([float(x) for x in p.find("location").text.split()])
-               for p in lig.iter("PathPoint")}
-        et = lig.find("transition_strain")
-        out.append((lig.get("name"), pts["femur_distal_r"], pts["tibia_proximal_r"],
-                    float(lig.find("linear_stiffness").text), float(lig.find("slack_length").text),
-                    float(et.text) if et is not None else 0.06))
-    return out
+    return [(g.name, g.femur, g.tibia, g.stiffness, g.slack_length, g.transition_strain)
+            for g in jam.read_ligaments(_ref(jam.EXCERPT, reference_dir))
+            if g.name.startswith(prefix)]
 
 
 def blankevoort(strain, k, et):

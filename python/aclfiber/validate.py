@@ -655,7 +655,7 @@ def _plot_pig(arrays: Dict[str, Any], path: Path) -> None:
         a.invert_xaxis()  # the PROM runs from complete flexion to extension
     for a in (ax[0, 0], ax[0, 1], ax[1, 0]):
         a.legend(fontsize=7, ncol=2)
-    fig.suptitle(f"pig_synthetic PROM (default knots): the findings of Martelli et al. 1996")
+    fig.suptitle("pig_synthetic PROM (default knots): the findings of Martelli et al. 1996")
     fig.savefig(path, dpi=110)
 
 

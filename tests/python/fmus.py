@@ -45,3 +45,19 @@ def run_cli(*args, timeout=600):
     env["PYTHONPATH"] = os.pathsep.join([str(REPO / "python"), env.get("PYTHONPATH", "")])
     return subprocess.run([sys.executable, "-m", "aclfiber.cli", *map(str, args)],
                           capture_output=True, text=True, env=env, timeout=timeout)
+
+
+def straight_specimen(folder):
+    """The default specimen with every fiber replaced by the straight strand
+    between its two attachments (its reference strain and properties kept),
+    written to folder: at the acquisition pose a straight fiber is at uniform
+    strain, an equilibrium, where a curved fiber's resampled polygon is not."""
+    from aclfiber.specimen import Fiber, load_specimen, write_specimen
+
+    spec = load_specimen(SPECIMEN)
+    spec.fibers = [Fiber(f.name, f.points[[0, -1]].copy(), f.ref_strain, f.stiffness,
+                         f.transition_strain, f.damping) for f in spec.fibers]
+    spec.name = "straight"
+    folder.mkdir(parents=True)
+    write_specimen(folder, spec)
+    return folder

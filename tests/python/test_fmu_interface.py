@@ -29,7 +29,7 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.fmi3 import FMU3Slave
 from fmpy.validation import validate_fmu
 
-from fmus import FMU2, FMU3, REPO, SPECIMEN, require
+from fmus import FMU2, FMU3, REPO, SPECIMEN, require, straight_specimen
 ERROR, DISCARD = 3, 2
 
 
@@ -524,29 +524,10 @@ def test_fmi2_and_fmi3_agree(md3, unzipped, reference2):
     assert np.all(np.abs(rows3 - reference2) <= 1e-12 * scale)
 
 
-def _straight_specimen(dst_folder):
-    """The default specimen with every fiber replaced by the straight strand
-    between its two attachments (2 points, its own reference strain and
-    properties): a straight fiber is in equilibrium at the acquisition pose
-    (uniform strain along a straight line), curved ones are not."""
-    try:
-        from aclfiber.specimen import Fiber, load_specimen, write_specimen
-    except ImportError:  # a checkout without the package installed
-        sys.path.insert(0, str(REPO / "python"))
-        from aclfiber.specimen import Fiber, load_specimen, write_specimen
-    spec = load_specimen(SPECIMEN)
-    spec.fibers = [Fiber(f.name, f.points[[0, -1]].copy(), f.ref_strain, f.stiffness,
-                         f.transition_strain, f.damping) for f in spec.fibers]
-    spec.name = "straight"
-    dst_folder.mkdir(parents=True)
-    write_specimen(dst_folder, spec)
-    return dst_folder
-
-
 def test_discarded_step_keeps_state(md2, unzipped, tmp_path):
     # Straight fibers: the start pose needs no iteration, so the initial
     # equilibrium is found with maxIterations = 1 and only the jump fails.
-    straight = _straight_specimen(tmp_path / "straight")
+    straight = straight_specimen(tmp_path / "straight")
     v = vrs(md2)
     log = Log2()
     fmu = slave2(md2, unzipped[2])
@@ -576,7 +557,7 @@ def test_stiffness_scale_tunable_in_step_mode(version, md2, md3, unzipped, tmp_p
     particlesPerFiber = 2 a fiber is a single straight segment, so its strain
     depends on the pose only and its force is EA times a function of it, for
     either law).  A fixed parameter is still refused in step mode."""
-    straight = _straight_specimen(tmp_path / "straight")
+    straight = straight_specimen(tmp_path / "straight")
     md = md2 if version == 2 else md3
     v = vrs(md)
     n = n_fibers(md2)

@@ -40,7 +40,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import fmi2FMUstate
 from fmpy.fmi3 import fmi3Byte, fmi3FMUState
 
-from fmus import FMUS as FMU, REPO, SPECIMEN, require
+from fmus import FMUS as FMU, REPO, SPECIMEN, require, straight_specimen
 from slave import H, Slave as BaseSlave, bits, status_of
 
 ERROR = 3
@@ -314,25 +314,6 @@ def test_rollback_and_redo(version, solver, md, unzipped, poses):
     s.close()
 
 
-def _straight_specimen(folder):
-    """The default specimen with each fiber the straight strand between its
-    attachments (its reference strain and properties kept): at the
-    acquisition pose every fiber is straight at uniform strain, an
-    equilibrium (a curved fiber's resampled polygon is not)."""
-    try:
-        from aclfiber.specimen import Fiber, load_specimen, write_specimen
-    except ImportError:  # a checkout without the package installed
-        sys.path.insert(0, str(REPO / "python"))
-        from aclfiber.specimen import Fiber, load_specimen, write_specimen
-    spec = load_specimen(SPECIMEN)
-    spec.fibers = [Fiber(f.name, f.points[[0, -1]].copy(), f.ref_strain, f.stiffness,
-                         f.transition_strain, f.damping) for f in spec.fibers]
-    spec.name = "straight"
-    folder.mkdir(parents=True)
-    write_specimen(folder, spec)
-    return folder
-
-
 @pytest.mark.parametrize("version", VERSIONS)
 def test_state_recovers_from_a_discarded_step(version, md, unzipped, tmp_path):
     """A master's retry: the state before a step that was discarded is set,
@@ -341,7 +322,7 @@ def test_state_recovers_from_a_discarded_step(version, md, unzipped, tmp_path):
     so the step may be retried at once.  On straight fibers at the acquisition
     pose, which are in equilibrium there, so that maxIterations = 1 is enough
     to start and to redo the start pose, not for a jump."""
-    folder = _straight_specimen(tmp_path / "straight")
+    folder = straight_specimen(tmp_path / "straight")
     s = Slave(version, md[version], unzipped[version], "a")
     s.enter_init()
     s.set_int("solver", QUASISTATIC)

@@ -20,7 +20,9 @@ import pytest
 
 from fmus import DIST, FMU2, REPO, missing, require
 
-REF = __import__("pathlib").Path("/work/shared/reference/opensim_jam_lenhart2015")
+from aclfiber import jam
+
+REF = jam.reference_dir()
 KNEE2 = DIST / "ACLKnee_fmi2.fmu"
 
 

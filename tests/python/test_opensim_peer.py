@@ -17,18 +17,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fmus import FMU2, REPO, SPECIMEN, require
+from fmus import FMU2, SPECIMEN, require
 
 osim = pytest.importorskip("opensim")
 
 from aclfiber import jam, opensim_peer as peer, validate  # noqa: E402
 from aclfiber.specimen import load_specimen  # noqa: E402
-from aclfiber.trajectory import invert_pose, pose, rot_x, rot_y, rot_z  # noqa: E402
+from aclfiber.trajectory import pose, rot_x, rot_y, rot_z  # noqa: E402
 
-JAM = REPO.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
-if not JAM.is_dir():  # a checkout elsewhere: the shared folder of this machine
-    JAM = REPO / ".." / "shared" / "reference" / "opensim_jam_lenhart2015"
-EXCERPT = JAM / "lenhart2015_knee_excerpt.xml"
+JAM = jam.reference_dir()
+EXCERPT = JAM / jam.EXCERPT
 
 REL = 1e-9  # exact agreement at 2 knots, relative to max(|F|, 1 N) and to L
 

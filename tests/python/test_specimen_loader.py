@@ -31,6 +31,7 @@ try:
 except ImportError:  # a checkout without the package installed
     sys.path.insert(0, str(REPO / "python"))
 
+from aclfiber import jam  # noqa: E402
 from aclfiber.specimen import (Fiber, Specimen, SpecimenError, format_specimen,  # noqa: E402
                                load_specimen, parse_specimen, spline_length, write_specimen)
 from aclfiber.trajectory import (HEADER, TrajectoryError, invert_pose, load_trajectory,  # noqa: E402
@@ -103,7 +104,7 @@ def test_shipped_specimens_load(folder):
     assert "stiffness" in spec.parameters or all(f.stiffness is not None for f in spec.fibers)
 
 
-JAM = REPO.parent / "shared" / "reference" / "opensim_jam_lenhart2015"
+JAM = jam.reference_dir()
 
 
 def _jam_acl_strands():
