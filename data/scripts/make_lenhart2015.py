@@ -7,7 +7,7 @@ its README says which file of the JAM repository each comes from):
     ACLpl1..6, ACLam1..6): attachments in femur_distal_r and tibia_proximal_r
     (m), linear_stiffness (N per unit strain), slack_length (m); absent
     properties take OpenSim's defaults (transition_strain 0.06,
-    damping_coefficient 0.003 s);
+    damping_coefficient 0.003 s, not taken: see the specimen README);
   * passive_flexion_knee.csv, anterior_laxity_knee.csv,
     anterior_laxity_acld_knee.csv: JAM's knee_r coordinates over its forward
     simulations, turned into tibia poses by aclfiber.jam.knee_pose.
@@ -43,7 +43,6 @@ TRAJECTORIES = {
     "anterior_laxity": "anterior_laxity_knee.csv",
     "anterior_laxity_acld": "anterior_laxity_acld_knee.csv",
 }
-OPENSIM_DAMPING_COEFFICIENT = 0.003  # s, Blankevoort1991Ligament default (normalized)
 BLANKEVOORT = 2                    # the FMU's axialLaw enumeration value
 BOW_POINTS = 9                     # points of a bowed (slack) strand
 TABLE_ANGLES = (0, 15, 30, 45, 60, 75, 90)
@@ -129,11 +128,10 @@ def build(source: Path = SOURCE):
         # rest length = curve length / (1 + e): e makes it the slack length
         # to rounding, whatever the bow's solver tolerance
         e = spline_length(pts) / slack - 1.0
-        damping = OPENSIM_DAMPING_COEFFICIENT * d["stiffness"]
         fibers.append(Fiber(d["name"], pts, e, stiffness=d["stiffness"],
-                            transition_strain=d["transition"], damping=damping))
+                            transition_strain=d["transition"]))
         rows.append(dict(name=d["name"], angle=float(angles[i]), chord=chord, slack=slack,
-                         strain=chord / slack - 1.0, amp=amp, ref=e, damping=damping,
+                         strain=chord / slack - 1.0, amp=amp, ref=e,
                          stiffness=d["stiffness"], transition=d["transition"]))
     spec = Specimen(name="human_lenhart2015", units="m", fibers=fibers,
                     parameters={"axialLaw": BLANKEVOORT,
@@ -167,7 +165,7 @@ def readme(spec: Specimen, rows, states) -> str:
         f"| {k + 1} | {r['name']} | {r['angle']:.1f} | {1e3 * r['chord']:.3f} | "
         f"{1e3 * r['slack']:.4f} | {100 * r['strain']:+.2f}% | "
         f"{'bowed, ' + format(1e3 * r['amp'], '.3f') + ' mm' if r['amp'] else 'straight'} | "
-        f"{r['stiffness']:g} | {r['transition']:g} | {r['damping']:g} |"
+        f"{r['stiffness']:g} | {r['transition']:g} |"
         for k, r in enumerate(rows))
     traj_rows = "\n".join(
         f"| `{name}` | `{TRAJECTORIES[name]}` | {len(st.time)} | {st.time[0]:g}..{st.time[-1]:g} s | "
@@ -196,12 +194,14 @@ regenerate `specimen.txt`, `trajectories/` and this file.
 * **Law**: the model's own, Blankevoort & Huiskes 1991 with OpenSim's default
   transition strain 0.06 (`parameter axialLaw 2`, `parameter transitionStrain
   0.06`, and `transitionStrain 0.06` on each fiber line).
-* **Damping**: OpenSim's default `damping_coefficient` 0.003 s, which
-  OpenSim multiplies by the stiffness and the strain rate: 0.003 x 820 =
-  2.46 N s per unit strain rate (`damping` on each fiber line).  OpenSim
-  applies it only while the strand is stretched (its total force is clamped
-  at zero); the fiber model's axial damping is linear at all strains.  The
-  quasistatic solver has no damping.
+* **Damping: not taken.**  OpenSim's default `damping_coefficient` (0.003 s
+  times the stiffness and the strain rate: 2.46 N s per unit strain rate)
+  acts only while a strand is stretched (its total force is clamped at zero),
+  where the fiber model's axial damping is linear at all strains; and a
+  `damping` on the fiber lines would override the FMU's `damping`
+  parameter, so that it could no longer be varied or switched off.  The
+  fibers take the whole-ligament `damping` (the paper's 5 N s/m, shared).
+  The quasistatic solver has no damping.
 * **Trajectories**: JAM's own simulated knee motion (forward simulations of
   the whole knee with cartilage contact, all ligaments, minimally active
   muscles; only flexion prescribed), with JAM's time stamps, so that they can
@@ -247,8 +247,8 @@ there, with no ACL force acting on the knee).
 
 ## Strands
 
-| order | strand | angle about axis (deg) | chord at the zero pose (mm) | slack length (mm) | chord / slack - 1 | shape written | stiffness (N/strain) | transition strain | damping (N s/strain) |
-|---|---|---|---|---|---|---|---|---|---|
+| order | strand | angle about axis (deg) | chord at the zero pose (mm) | slack length (mm) | chord / slack - 1 | shape written | stiffness (N/strain) | transition strain |
+|---|---|---|---|---|---|---|---|---|
 {strand_rows}
 
 ## Chord / slack length - 1 along `passive_flexion`

@@ -130,7 +130,7 @@ def test_lenhart_specimen():
     """The rebuilt default specimen against OpenSim JAM's lenhart2015 itself:
     12 strands with its attachments to the bit, its stiffness, its slack
     lengths as rest lengths, Blankevoort with OpenSim's transition strain 0.06
-    and damping 0.003 s x stiffness; its passive flexion as the default
+    and no damping of its own (the FMU's `damping` applies); its passive flexion as the default
     trajectory (data/specimens/human_lenhart2015/README.md)."""
     if not (JAM / "lenhart2015_knee_excerpt.xml").exists():
         pytest.skip(f"{JAM} missing: no reference to compare with")
@@ -148,7 +148,7 @@ def test_lenhart_specimen():
         assert fb.points[0].tolist() == F and fb.points[-1].tolist() == B, fb.name
         assert fb.stiffness == k == 820.0
         assert fb.transition_strain == 0.06
-        assert fb.damping == pytest.approx(0.003 * k, rel=1e-15)          # 2.46
+        assert fb.damping is None
         assert fb.rest_length == pytest.approx(slack, rel=1e-9), fb.name
         chord = float(np.linalg.norm(np.subtract(B, F)))
         if chord >= slack:      # taut at the zero pose: the straight strand of OpenSim
