@@ -25,11 +25,16 @@ fmu: setup
 demo: fmu
 	$(VENV)/bin/aclfiber prom --specimen $(SPECIMEN) --fmu dist/ACLFiber_fmi2.fmu --out results/prom
 
+# OpenSim's wheel bundles an older casadi that cannot share a process with
+# the casadi package (aclfiber.reference): its tests run in a pytest of their own.
+OPENSIM_TESTS = tests/python/test_opensim_peer.py tests/python/test_validate.py
+
 # Also: a bounded libFuzzer run of the C specimen parser (clang) and a PROM,
 # the FMI misuse paths and two threads under valgrind (memcheck, helgrind).
 test: fmu sanitize
 	ctest --test-dir $(BUILD) --output-on-failure
-	ACL_REQUIRE_FMU=1 $(PY) -m pytest -q tests/python
+	ACL_REQUIRE_FMU=1 $(PY) -m pytest -q tests/python $(addprefix --ignore=,$(OPENSIM_TESTS))
+	ACL_REQUIRE_FMU=1 $(PY) -m pytest -q $(OPENSIM_TESTS)
 	bash buildscripts/fuzz.sh 30
 	bash buildscripts/valgrind_prom.sh $(BUILD)
 

@@ -35,6 +35,8 @@ model is built.
 
 from __future__ import annotations
 
+import os
+
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
@@ -141,11 +143,21 @@ def pose_coordinates(X: np.ndarray) -> np.ndarray:
 
 
 def _osim():
+    """The opensim module.  Importing it sets PATH and LD_LIBRARY_PATH to
+    its own folder for the rest of the process, which would make every
+    subprocess load OpenSim's bundled libraries (among them an older casadi
+    than the casadi package's, which then fails to load): the environment
+    is put back.  In this process casadi and opensim cannot be loaded
+    together either way."""
+    env = dict(os.environ)
     try:
         import opensim  # noqa: PLC0415
     except ImportError as e:  # pragma: no cover - depends on the environment
         raise ImportError("the OpenSim peer needs the opensim package: "
                           "pip install opensim==4.6 (or aclfiber[opensim])") from e
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
     return opensim
 
 

@@ -9,7 +9,8 @@ to a target pose, then holds that pose for HOLD_STEPS steps, for each
 solver.  The axes (one at a time from the default parameters unless said):
 
 ``stiffness x step``
-    whole-ligament stiffness 1e2..1e8 N/m against communication steps
+    whole-ligament stiffness 1e2..1e8 N/m (set through stiffnessScale, so
+    that fibers with a stiffness of their own follow) against communication steps
     1e-8..10 s (two steps of 5 deg of flexion, then the hold);
 ``damping``, ``mass``, ``bending``, ``resolution``
     damping 0..1e4 x default, total mass 1e-6..1 kg, bending stiffness
@@ -129,14 +130,26 @@ def _vector(T) -> np.ndarray:
     return np.concatenate([T[:3, 3], T[:3, :3].ravel()])
 
 
+def flexion_path(trajectory):
+    """(flexion (k,), pose vectors (k, 12)) of the samples of a trajectory
+    that flex beyond every sample before them, from its last sample at the
+    starting flexion on (a trajectory may settle there first, as JAM's do):
+    a path along which flexion is a coordinate."""
+    f = np.asarray(trajectory.flexion_deg, dtype=float)
+    keep = [int(np.flatnonzero(f <= f[0] + 1e-6)[-1])]
+    for k in range(keep[0] + 1, len(f)):
+        if f[k] > f[keep[-1]]:
+            keep.append(k)
+    return f[keep], trajectory.pose_vectors()[keep]
+
+
 class Poses:
-    """Poses of the tibia built from the specimen's PROM (1 deg apart) and
-    from the ligament's geometry at the 0 deg pose (insertions and rest
+    """Poses of the tibia built from the specimen's PROM (its flexion_path)
+    and from the ligament's geometry at its first pose (insertions and rest
     lengths as the FMU reports them there)."""
 
     def __init__(self, trajectory, insertions_femur, insertions_tibia, rest):
-        self.vectors = trajectory.pose_vectors()
-        self.flexion = np.asarray(trajectory.flexion_deg, dtype=float)
+        self.flexion, self.vectors = flexion_path(trajectory)
         self.fem = np.asarray(insertions_femur)      # (N, 3) at the 0 deg pose
         self.tib = np.asarray(insertions_tibia)      # (N, 3) at the 0 deg pose
         self.rest = np.asarray(rest)                 # (N,)
@@ -262,7 +275,8 @@ def _steps(start, target, n):
 
 def make_cases(poses: Poses, defaults: dict, quick: bool = False, solvers=SOLVERS) -> list:
     """The cases of the envelope (``defaults``: the FMU's start values of
-    stiffness, damping and bendingStiffness)."""
+    damping and bendingStiffness, and the ligament's stiffness in N/m at
+    stiffnessScale 1)."""
     q = QUICK if quick else {}
     zero = poses.zero
     flex = [poses.flexed(5.0), poses.flexed(10.0)]
@@ -277,7 +291,8 @@ def make_cases(poses: Poses, defaults: dict, quick: bool = False, solvers=SOLVER
         for k in q.get("stiffness", STIFFNESS):
             for h in q.get("steps", STEPS):
                 add("stiffness x step", f"stiffness {k:g} N/m, h {h:g} s", solver,
-                    {"stiffness": k}, flex, h, stiffness_N_per_m=k, step_s=h)
+                    {"stiffnessScale": k / defaults["ligament_stiffness"]}, flex, h,
+                    stiffness_N_per_m=k, step_s=h)
         for c in q.get("damping", DAMPING_FACTOR):
             add("damping", f"damping {c:g} x default", solver,
                 {"damping": c * defaults["damping"]}, flex, factor=c)
@@ -451,7 +466,9 @@ def _retry(f, state, t, h, start, target) -> Optional[float]:
 
 
 def _geometry(fmu_dir, base, start):
-    """Insertions (femoral, tibial) and rest lengths at the start pose, from the FMU."""
+    """Insertions (femoral, tibial), rest lengths and the ligament's stiffness
+    (N/m, every fiber straight and taut: sum of EA / L0) at the start pose,
+    from the FMU."""
     with fmu_mod.FMU(fmu_dir) as f:
         f.set_parameters(base)
         f.set_inputs(start)
@@ -460,11 +477,13 @@ def _geometry(fmu_dir, base, start):
         names = ([f"fiber[{i}].shape[1,{j}]" for i in range(1, n + 1) for j in (1, 2, 3)]
                  + [f"fiber[{i}].shape[11,{j}]" for i in range(1, n + 1) for j in (1, 2, 3)]
                  + [f"fiber[{i}].length" for i in range(1, n + 1)]
-                 + [f"fiber[{i}].strain" for i in range(1, n + 1)])
+                 + [f"fiber[{i}].strain" for i in range(1, n + 1)]
+                 + [f"fiber[{i}].stiffness" for i in range(1, n + 1)])
         v = f.read_reals(names)
     fem, tib = v[:3 * n].reshape(n, 3), v[3 * n:6 * n].reshape(n, 3)
-    length, strain = v[6 * n:7 * n], v[7 * n:]
-    return fem, tib, length / (1.0 + strain)
+    length, strain, ea = v[6 * n:7 * n], v[7 * n:8 * n], v[8 * n:]
+    rest = length / (1.0 + strain)
+    return fem, tib, rest, float(np.sum(ea / rest))
 
 
 def run_envelope(fmu_path, specimen_dir=None, quick=False, progress: Optional[Callable] = None,
@@ -486,9 +505,9 @@ def run_envelope(fmu_path, specimen_dir=None, quick=False, progress: Optional[Ca
         md = fmu_mod.read_description(fmu_dir)
         base = effective_parameters(md, specimen, specimen_dir)
         starts = {v.name: v.start for v in md.modelVariables if v.causality == "parameter"}
-        defaults = {k: float(base.get(k, starts[k]))
-                    for k in ("stiffness", "damping", "bendingStiffness")}
-        fem, tib, rest = _geometry(fmu_dir, base, trajectory.pose_vectors()[0])
+        defaults = {k: float(base.get(k, starts[k])) for k in ("damping", "bendingStiffness")}
+        fem, tib, rest, defaults["ligament_stiffness"] = _geometry(
+            fmu_dir, base, flexion_path(trajectory)[1][0])
         poses = Poses(trajectory, fem, tib, rest)
         cases = make_cases(poses, defaults, quick, solvers)
         say(f"{len(cases)} cases ({'quick' if quick else 'full'}) on {specimen.name}")

@@ -358,7 +358,7 @@ int main(int argc, char **argv)
     test_round_trip(&s, ACL_SOLVER_QUASISTATIC, 0.01);
     test_round_trip(&s, ACL_SOLVER_BACKWARD_EULER, 0.01);
     test_round_trip(&s, ACL_SOLVER_IMPLICIT, 0.01);
-    test_round_trip(&s, ACL_SOLVER_EXPLICIT, 1e-3); /* steps of ~1e-6 s: keep it short */
+    test_round_trip(&s, ACL_SOLVER_EXPLICIT, 1e-4); /* internal steps of ~1e-7 s: keep it short */
     test_refusals(path, &s);
     acl_specimen_free(&s);
     return check_finish();

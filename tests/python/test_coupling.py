@@ -176,6 +176,22 @@ def jacobi_step_load(knee, axis):
                               drawer.drive(FLEXION, LOAD, axis, ramp=0.0))
 
 
+# The ACL's Newton tolerance (N) of the libcosim comparison.  libcosim hands
+# the values of t = 0 over in its own order, so its run starts a round-off
+# away from aclfiber.couple's; the ACL's iterative solves then stop at points
+# up to their tolerance apart, and at the default 1e-6 N the knee ends 1.9e-9
+# apart in relative terms (measured), 1.2e-10 at 1e-8 N.
+LIBCOSIM_ACL_TOLERANCE = 1e-8
+
+
+@pytest.fixture(scope="module")
+def jacobi_step_load_tight(knee, axis):
+    """jacobi_step_load with the ACL's tolerance LIBCOSIM_ACL_TOLERANCE."""
+    return couple.run_coupled(knee, FMU2, "jacobi", 1e-3, 1.0,
+                              drawer.drive(FLEXION, LOAD, axis, ramp=0.0),
+                              acl_parameters={"tolerance": LIBCOSIM_ACL_TOLERANCE})
+
+
 def test_ssp_connects_the_two_fmus(knee):
     with zipfile.ZipFile(SSP) as z:
         names = set(z.namelist())
@@ -203,7 +219,7 @@ def test_ssp_in_ecospy(jacobi_step_load):
     np.testing.assert_array_equal(F, ref.acl_force[-1])
 
 
-def test_ssp_in_libcosimpy(jacobi_step_load, tmp_path):
+def test_ssp_in_libcosimpy(jacobi_step_load_tight, tmp_path):
     _import("libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
@@ -216,12 +232,16 @@ def test_ssp_in_libcosimpy(jacobi_step_load, tmp_path):
     observer = CosimObserver.create_last_value()
     assert execution.add_observer(observer=observer)
     index = {s.name.decode(): s.index for s in execution.slave_infos()}
+    acl = {v.name.decode(): v.reference for v in execution.slave_variables(index["acl"])}
+    assert execution.real_initial_value(slave_index=index["acl"], variable_reference=acl["tolerance"],
+                                        value=LIBCOSIM_ACL_TOLERANCE)
     refs = {v.name.decode(): v.reference for v in execution.slave_variables(index["knee"])}
     assert execution.simulate_until(target_time=int(1e9))
     q = observer.last_real_values(index["knee"], [refs[f"coordinates[{i}]"] for i in range(1, 6)])
     # libcosim counts time in integer nanoseconds and transfers the values
-    # of t = 0 in its own order: equal to round-off, not bit for bit.
-    np.testing.assert_allclose(q, jacobi_step_load.coordinates[-1], rtol=1e-9, atol=1e-12)
+    # of t = 0 in its own order: equal to round-off and the ACL's solver
+    # tolerance (LIBCOSIM_ACL_TOLERANCE), not bit for bit.
+    np.testing.assert_allclose(q, jacobi_step_load_tight.coordinates[-1], rtol=1e-9, atol=1e-12)
 
 
 def test_fmpy_ssp_cannot_run_it():

@@ -124,9 +124,12 @@ class Prom:
         self.outputs = [(v.name, v.type) for v in md.modelVariables if v.causality == "output"]
         params = prom.effective_parameters(md, specimen, SPECIMEN)
         params.pop("specimen")  # every run uses the embedded specimen
-        types = {v.name: v.type for v in md.modelVariables}
-        assert all(types[k] == "Real" for k in params), params
-        self.parameters = {k: float(v) for k, v in params.items()}
+        # The embedded specimen's parameter lines are the FMU's start values
+        # (some are enumerations, which Ecos and libcosim cannot set), so the
+        # importers need to set none of them.
+        start = {v.name: v.start for v in md.modelVariables}
+        assert all(float(start[k]) == float(v) for k, v in params.items()), params
+        self.parameters = {}
 
 
 @pytest.fixture(scope="module")

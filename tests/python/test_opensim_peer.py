@@ -10,16 +10,23 @@
   knots per fiber (one straight connector, the Blankevoort law) force and
   length agree to 1e-9; at the default resolution (every pose) the forces
   agree within 0.5 N per strand.
+
+OpenSim's wheel bundles its own, older casadi, which cannot be loaded in one
+process with the casadi package (either import order fails): `make test`
+runs this file and test_validate.py in a pytest process of their own.
 """
 
 from __future__ import annotations
+
+import importlib.util
 
 import numpy as np
 import pytest
 
 from fmus import FMU2, SPECIMEN, require
 
-osim = pytest.importorskip("opensim")
+if importlib.util.find_spec("opensim") is None:
+    pytest.skip("opensim is not installed (pip install opensim==4.6)", allow_module_level=True)
 
 from aclfiber import jam, opensim_peer as peer, validate  # noqa: E402
 from aclfiber.specimen import load_specimen  # noqa: E402

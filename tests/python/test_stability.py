@@ -87,7 +87,7 @@ def setup():
     specimen, trajectory = _load_default(SPECIMEN)
     md = fmu_mod.read_description(FMU2)
     base = effective_parameters(md, specimen, SPECIMEN)
-    fem, tib, rest = stability._geometry(FMU2, base, trajectory.pose_vectors()[0])
+    fem, tib, rest, _ = stability._geometry(FMU2, base, stability.flexion_path(trajectory)[1][0])
     return base, stability.Poses(trajectory, fem, tib, rest)
 
 

@@ -5,6 +5,7 @@ files it wrote (strand CSVs, the pig PROM CSV), with code of this test."""
 from __future__ import annotations
 
 import csv
+import importlib.util
 import json
 import re
 import shutil
@@ -14,7 +15,8 @@ import pytest
 
 from fmus import FMU2, REPO, require, run_cli
 
-pytest.importorskip("opensim")
+if importlib.util.find_spec("opensim") is None:
+    pytest.skip("opensim is not installed (pip install opensim==4.6)", allow_module_level=True)
 
 from aclfiber.specimen import load_specimen  # noqa: E402
 from aclfiber.validate import JAM_PASSIVE_FLEXION  # noqa: E402
