@@ -259,21 +259,31 @@ Positive: the strand is stretched (taut), negative: slack by that much.
 
 ## The fiber model on this specimen
 
-Total ACL force along `passive_flexion`, the FMU at its defaults
-(quasistatic, 20 knots, this specimen's Blankevoort law; `make demo`, column
-`ligament.force` of results/prom/prom.csv at the first pose reaching each
-angle; measured 2026-12-17) next to the total ACL force of JAM's own passive
-flexion simulation of this knee (OpenSim JAM lenhart2015, as quoted in issue
-10):
+Total ACL force (the sum of the fiber tensions) along `passive_flexion`,
+the FMU at its defaults (quasistatic, 20 knots, this specimen's Blankevoort
+law; `aclfiber validate`, measured 2026-12-17) next to the total ACL force
+of JAM's own passive flexion simulation of this knee (OpenSim JAM
+lenhart2015, as quoted in issue 10):
 
-| flexion | 0 deg (after 0.5 s settling) | 30-60 deg | 67 deg | 82 deg | 90 deg |
+| flexion | 0 deg (after 0.5 s settling) | 30, 45, 60 deg | 67 deg | 82 deg | 90 deg |
 |---|---|---|---|---|---|
 | JAM lenhart2015 (N) | about 55 | 0 | 14 | 95 | 165 |
-| ACLFiber, 20 knots (N) | 54.6 | <= 0.1 | 14.4 | 94.5 | 164.3 |
+| ACLFiber, 20 knots (N) | 54.7 | -0.0, -0.1, -0.0 (buckled slack fibers) | 14.5 | 94.5 | 164.9 |
 
-How the fibers compare strand by strand with OpenSim's own strands along
-these trajectories is measured by `aclfiber validate`
-(results/validate/report.md; summary in docs/validation.md).
+Strand by strand against OpenSim 4.6's own `Blankevoort1991Ligament`
+strands built from this file (`aclfiber validate`, every pose, measured
+2026-12-17; results/validate/report.md, docs/validation.md): largest
+differences of force and length
+
+| trajectory | 2 knots: force | 2 knots: length | 20 knots: force |
+|---|---|---|---|
+| passive_flexion | 4.2e-13 N | 2.1e-17 m | 0.061 N |
+| anterior_laxity | 4.1e-13 N | 1.4e-17 m | 0.034 N |
+| anterior_laxity_acld | 6.0e-13 N | 2.1e-17 m | 0.061 N |
+
+At 2 knots every fiber is OpenSim's strand; at 20 knots the curved fibers
+differ from it only while slack (buckled, carrying up to 0.06 N of
+compression).
 """
 
 
