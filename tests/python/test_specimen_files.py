@@ -68,7 +68,7 @@ CASES = {
                                       "\n" + GOOD_LINES[FIBER3] + "\n"),
                              FIBER3, "number of points: 1 is out of range 2..100000"),
     "bad fiber property": (_edit(FIBER3, [f"fiber PL6 9 {PL6_TAIL} stiffnes 5"]), FIBER3,
-                           "optional KEY VALUE pairs"),
+                           "unknown property 'stiffnes'"),
 }
 
 
