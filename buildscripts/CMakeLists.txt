@@ -153,6 +153,7 @@ add_custom_command(
     COMMAND "${CMAKE_COMMAND}" -E touch "${KNEE_GEN_DIR}/generate.stamp"
     DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/generate.py" "${CMAKE_CURRENT_SOURCE_DIR}/variables.py"
             "${CORE_DIR}/acl_parameters.h" "${CMAKE_CURRENT_SOURCE_DIR}/knee_variables.py" "${KNEE_DIR}/knee_ligaments.c"
+            "${KNEE_DIR}/knee_model.h"
     COMMENT "Generating the knee's model descriptions and knee_variables.h"
     VERBATIM)
 add_custom_target(knee_generated DEPENDS "${KNEE_GEN_DIR}/generate.stamp")

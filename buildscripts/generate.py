@@ -459,10 +459,14 @@ def c_header(resolved, token, spec):
         else:
             loc = "OUTPUTS_PTR" if r["per_fiber"] else "OUTPUTS"
             off = f"offsetof({outputs}, {core})"
+        # an input's min and max are checked by the FMI layer when it is set
+        ranged = r["causality"] == "input" and "min" in r and "max" in r
+        lo, hi = (repr(float(r[k])) for k in ("min", "max")) if ranged else ("0.0", "0.0")
+        cols = r["shape"][1] if len(r["shape"]) == 2 and not r["per_fiber"] else 0
         w(
             f"    {{{_c_string(r['name'])}, {r['vr']}, {r['n']}, "
             f"FMU_CAUSALITY_{r['causality'].upper()}, FMU_TYPE_{t.upper()}, {P}_AT_{loc}, {off}, "
-            f"{int(r['variability'] == 'tunable')}}},"
+            f"{int(r['variability'] == 'tunable')}, {int(ranged)}, {lo}, {hi}, {cols}}},"
         )
     w("};")
     w("")
@@ -522,7 +526,7 @@ def documentation(resolved, spec, token):
             f"<tr><td><code>{e(r['name'])}</code></td><td><code>{e(names2)}</code></td>"
             f"<td>{shape}</td><td>{e(r['causality'])}</td><td>{e(typ)}</td>"
             f"<td>{e(r['unit'] or '')}</td><td>{e(start if len(start) < 60 else start[:57] + '...')}</td>"
-            f"<td>{e(r['description'])}</td></tr>"
+            f"<td>{e(r.get('range', ''))}</td><td>{e(r['description'])}</td></tr>"
         )
     return f"""<!DOCTYPE html>
 <html lang="en">
@@ -540,7 +544,7 @@ FMI 3 uses arrays where FMI 2 has indexed scalars).</p>
 <h2>Variables</h2>
 <table>
 <tr><th>FMI 3 name</th><th>FMI 2 names</th><th>shape</th><th>causality</th><th>type</th>
-<th>unit</th><th>start</th><th>description</th></tr>
+<th>unit</th><th>start</th><th>accepted range</th><th>description</th></tr>
 {chr(10).join(rows)}
 </table>
 </body>

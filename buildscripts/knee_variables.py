@@ -92,6 +92,26 @@ N_LIGAMENTS = len(LIGAMENT_NAMES)
 
 _ROTATIONAL = {"lcl", "mcl", "internalCapsule", "externalCapsule"}
 
+# The inputs' accepted ranges are listed once, in C: the KNEE_*_MIN/MAX lines
+# of fmu_src/knee/knee_model.h (with the reasons for them), which the core
+# checks; here they become min and max of the inputs in both model
+# descriptions and in the generated table the FMI layer checks a set against.
+_MODEL_H = Path(__file__).resolve().parents[1] / "fmu_src" / "knee" / "knee_model.h"
+INPUT_LIMITS = {
+    name: float(value)
+    for name, value in re.findall(
+        r"^#define (KNEE_\w+_M(?:IN|AX))\s+\(?([-+0-9.eE]+)\)?", _MODEL_H.read_text(), re.M
+    )
+}
+
+
+def _input_range(bound: str) -> dict:
+    """min, max and the range text of an input bounded by KNEE_<bound>_MIN
+    and _MAX, or by +-KNEE_<bound>_MAX when there is no _MIN."""
+    hi = INPUT_LIMITS[f"KNEE_{bound}_MAX"]
+    lo = INPUT_LIMITS.get(f"KNEE_{bound}_MIN", -hi)
+    return {"min": lo, "max": hi, "range": f"[{lo:g}, {hi:g}]"}
+
 
 def _restraint_params():
     out = []
@@ -154,6 +174,7 @@ VARIABLES = [
         "1",
         "Knee flexion (rad, positive = flexion), prescribed",
         core="flexion",
+        **_input_range("FLEXION"),
     ),
     Var(
         "load.F",
@@ -165,6 +186,7 @@ VARIABLES = [
         "External force on the tibia, femur frame",
         shape=(3,),
         core="loadF",
+        **_input_range("LOAD_F"),
     ),
     Var(
         "load.M",
@@ -176,6 +198,7 @@ VARIABLES = [
         "External moment on the tibia about the tibia frame origin, femur frame",
         shape=(3,),
         core="loadM",
+        **_input_range("LOAD_M"),
     ),
     Var(
         "acl.F",
@@ -187,6 +210,7 @@ VARIABLES = [
         "Force of the ACL on the tibia (the ACL FMU's tibia.F), femur frame",
         shape=(3,),
         core="aclF",
+        **_input_range("ACL_F"),
     ),
     Var(
         "acl.M",
@@ -199,6 +223,7 @@ VARIABLES = [
         "femur frame",
         shape=(3,),
         core="aclM",
+        **_input_range("ACL_M"),
     ),
     Var(
         "acl.K",
@@ -211,6 +236,7 @@ VARIABLES = [
         "(N/m, N, N.m/rad blocks; 0: plain coupling)",
         shape=(6, 6),
         core="aclK",
+        **_input_range("ACL_K"),
     ),
     # Parameters.
     _param("mass", "Real", 3.5, "kg", "Mass of the shank"),

@@ -34,6 +34,10 @@ typedef struct {
     int location;    /* adapter-defined: where the value lives */
     size_t offset;   /* adapter-defined: byte offset or index there */
     int tunable;     /* a parameter settable in step mode, taking effect at the next step */
+    int ranged;      /* an input accepted only in [min, max] (the model description's): a set
+                        outside it (or NaN) is refused, nothing set */
+    double min, max;
+    int cols; /* columns of a matrix variable (rank 2), else 0: for element names in messages */
 } FmuVariable;
 
 /* Element e (0-based) of variable v. */
@@ -84,6 +88,9 @@ FmuStatus fmu_model_set(FmuModel *m, FmuElement el, const FmuValue *value);
  * adapter cannot tell.  For values the FMI layer refuses itself (integers
  * beyond int). */
 void fmu_model_range(const FmuVariable *v, char *buf, size_t len);
+/* Nonzero, with a message naming element e of v, its value x and the range in
+ * msg, if v is ranged and x is outside [min, max] or NaN. */
+int fmu_range_check(const FmuVariable *v, size_t e, double x, char *msg, size_t len);
 /* Values were set before the end of initialization: what was built at the
  * initial values is stale. */
 void fmu_model_invalidate(FmuModel *m);

@@ -183,6 +183,33 @@ static int buffer_value(FmuInstance *in, const char *fn, const FmuVariable *v, F
     return 0;
 }
 
+/* x as %g, with more digits where %g would not read back as x: two
+ * different values never print the same. */
+static void format_exact(double x, char *buf, size_t len)
+{
+    int p;
+    for (p = 6; p < 17; p++) {
+        snprintf(buf, len, "%.*g", p, x);
+        if (strtod(buf, NULL) == x) return;
+    }
+    snprintf(buf, len, "%.17g", x);
+}
+
+int fmu_range_check(const FmuVariable *v, size_t e, double x, char *msg, size_t len)
+{
+    char index[32] = "", value[32], lo[32], hi[32];
+    if (!v->ranged || (x >= v->min && x <= v->max)) return 0; /* NaN fails the comparisons */
+    if (v->cols > 0)
+        snprintf(index, sizeof index, "[%zu,%zu]", e / (size_t)v->cols + 1, e % (size_t)v->cols + 1);
+    else if (v->n > 1)
+        snprintf(index, sizeof index, "[%zu]", e + 1);
+    format_exact(x, value, sizeof value);
+    format_exact(v->min, lo, sizeof lo);
+    format_exact(v->max, hi, sizeof hi);
+    snprintf(msg, len, "value %s for '%s%s' is outside its accepted range [%s, %s]", value, v->name, index, lo, hi);
+    return 1;
+}
+
 /* One pass over a set call: with write == 0 only checks, so that a refused
  * call changes nothing. */
 static FmuStatus set_pass(FmuInstance *in, const char *fn, const unsigned int vr[], size_t nvr, FmuBuffer type,
@@ -210,7 +237,12 @@ static FmuStatus set_pass(FmuInstance *in, const char *fn, const unsigned int vr
         for (e = first_element(in, first); e < end_element(in, v, first); e++, k++) {
             FmuValue x = {0.0, 0, NULL};
             FmuStatus st;
+            char msg[256];
             if (buffer_value(in, fn, v, type, values, k, &x)) return FMU_ERROR;
+            if (type == FMU_BUF_REAL && fmu_range_check(v, e, x.real, msg, sizeof msg)) {
+                fmu_log(in, FMU_ERROR, "%s: %s; nothing was set", fn, msg);
+                return FMU_ERROR;
+            }
             if (!write) continue;
             st = fmu_model_set(in->model, (FmuElement){v, e}, &x);
             if (st != FMU_OK) {

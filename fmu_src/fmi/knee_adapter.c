@@ -228,6 +228,20 @@ int fmu_model_state_write(FmuModel *m, AclStateWriter *w, char *err, size_t errL
     return 0;
 }
 
+/* Nonzero, with the reason in err, if an input of m is outside its accepted
+ * range: a set refuses such a value, so a state must not bring it in. */
+static int inputs_out_of_range(const FmuModel *m, char *err, size_t errLen)
+{
+    size_t i, e;
+    for (i = 0; i < KNEE_N_VARIABLES; i++) {
+        const FmuVariable *v = &KNEE_VARIABLES[i];
+        if (v->location != KNEE_AT_INPUTS) continue;
+        for (e = 0; e < (size_t)v->n; e++)
+            if (fmu_range_check(v, e, *(const double *)field(m, (FmuElement){v, e}), err, errLen)) return 1;
+    }
+    return 0;
+}
+
 /* Decodes a section into the scratch model d (no model built) and s. */
 static int decode_section(const unsigned char *bytes, size_t size, FmuModel *d, double s[KNEE_STATE_DOUBLES],
                           int *hasModel, char *err, size_t errLen)
@@ -240,6 +254,7 @@ static int decode_section(const unsigned char *bytes, size_t size, FmuModel *d, 
     if (!r.failed && flag > 1) return acl_sr_fail(&r, "model flag %lu (0 or 1)", (unsigned long)flag);
     code_values(d, NULL, &r);
     if (r.failed) return 1;
+    if (inputs_out_of_range(d, err, errLen)) return 1;
     if (flag) acl_sr_finite(&r, s, KNEE_STATE_DOUBLES, "the knee state");
     if (r.failed) return 1;
     if (r.pos != r.size) return acl_sr_fail(&r, "%zu unread bytes before the checksum", r.size - r.pos);

@@ -4,6 +4,7 @@
 
 #include <limits.h>
 #include <math.h>
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -12,22 +13,32 @@
 int knee_check_inputs(const KneeInputs *in, char *err, size_t n)
 {
     if (!in) return knee_fail(err, n, KNEE_EINVAL, "knee inputs: NULL");
-    if (!isfinite(in->flexion) || in->flexion < KNEE_FLEXION_MIN || in->flexion > KNEE_FLEXION_MAX)
-        return knee_fail(err, n, KNEE_EINVAL, "input flexion = %g rad is outside the accepted range [%g, %g]",
+    if (!(in->flexion >= KNEE_FLEXION_MIN && in->flexion <= KNEE_FLEXION_MAX))
+        return knee_fail(err, n, KNEE_EINVAL, "input flexion = %.17g rad is outside the accepted range [%g, %g]",
                          in->flexion, KNEE_FLEXION_MIN, KNEE_FLEXION_MAX);
     const struct {
         const char *name;
         const double *v;
-    } vec[4] = {{"load.F", in->loadF}, {"load.M", in->loadM}, {"acl.F", in->aclF}, {"acl.M", in->aclM}};
-    for (int a = 0; a < 4; a++)
-        for (int i = 0; i < 3; i++)
-            if (!isfinite(vec[a].v[i]))
-                return knee_fail(err, n, KNEE_EINVAL, "input %s[%d] = %g is not finite", vec[a].name, i + 1,
-                                 vec[a].v[i]);
-    for (int i = 0; i < 36; i++)
-        if (!isfinite(in->aclK[i]))
-            return knee_fail(err, n, KNEE_EINVAL, "input acl.K[%d,%d] = %g is not finite", i / 6 + 1, i % 6 + 1,
-                             in->aclK[i]);
+        int n, cols;
+        double bound;
+    } vec[5] = {{"load.F", in->loadF, 3, 0, KNEE_LOAD_F_MAX},
+                {"load.M", in->loadM, 3, 0, KNEE_LOAD_M_MAX},
+                {"acl.F", in->aclF, 3, 0, KNEE_ACL_F_MAX},
+                {"acl.M", in->aclM, 3, 0, KNEE_ACL_M_MAX},
+                {"acl.K", in->aclK, 36, 6, KNEE_ACL_K_MAX}};
+    for (int a = 0; a < 5; a++)
+        for (int i = 0; i < vec[a].n; i++) {
+            double x = vec[a].v[i];
+            if (x >= -vec[a].bound && x <= vec[a].bound) continue; /* NaN fails too */
+            char index[32];
+            if (vec[a].cols)
+                snprintf(index, sizeof index, "%d,%d", i / vec[a].cols + 1, i % vec[a].cols + 1);
+            else
+                snprintf(index, sizeof index, "%d", i + 1);
+            return knee_fail(err, n, KNEE_EINVAL, "input %s[%s] = %.17g is %s [%g, %g]", vec[a].name, index, x,
+                             isfinite(x) ? "outside the accepted range" : "not finite; accepted range", -vec[a].bound,
+                             vec[a].bound);
+        }
     return KNEE_OK;
 }
 

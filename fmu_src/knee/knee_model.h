@@ -111,9 +111,34 @@
 
 #include "knee_ligaments.h"
 
-#define KNEE_N_COUPLED     13     /* coupledRotation table: 0, 10, ..., 120 deg */
-#define KNEE_FLEXION_MIN   (-0.5) /* rad: accepted flexion inputs */
-#define KNEE_FLEXION_MAX   2.6
+#define KNEE_N_COUPLED 13 /* coupledRotation table: 0, 10, ..., 120 deg */
+
+/* Accepted ranges of the inputs, the one list of them: knee_check_inputs
+ * refuses a value outside, buildscripts/knee_variables.py reads these lines
+ * into the FMU's model descriptions (min, max) and into the FMI layer's table,
+ * which refuses an out-of-range value when it is set.  The load bounds hold
+ * each element: |x| <= bound.  Reasons (an adult human knee):
+ *  - flexion -0.5 .. 2.6 rad (-29 .. 149 deg): beyond hyperextension (a few
+ *    degrees, pathologically ~20) and deep passive flexion (~150 deg);
+ *  - load.F, acl.F 1e4 N: in vivo tibiofemoral loads reach 3-4 body weights
+ *    in gait and up to ~8 in estimates for landing (< 6 kN at 75 kg); the
+ *    ACL fails at ~2.2 kN (Woo et al. 1991); 10 kN is above both;
+ *  - load.M, acl.M 1e3 N.m: peak knee moments are ~50-300 N.m (gait,
+ *    jumping); a force of 1e4 N at 0.1 m, the size of the knee, is 1e3 N.m;
+ *    the ACL FMU's moment about the tibia origin is ~20 N.m at 1.7 kN;
+ *  - acl.K 1e7 (N/m, N, N.m/rad; one bound for the whole matrix, as FMI 3
+ *    has one min and max per array): the ACL's structural stiffness is
+ *    ~2.4e5 N/m (Woo et al. 1991); the ACL FMU's K was at most 3.0e5 N/m,
+ *    2.7e3 N and 23 N.m/rad in a stiffness-coupled drawer up to 1.7 kN of
+ *    ACL force (default specimen, 30 deg). */
+#define KNEE_FLEXION_MIN (-0.5) /* rad */
+#define KNEE_FLEXION_MAX 2.6
+#define KNEE_LOAD_F_MAX  1e4 /* N */
+#define KNEE_LOAD_M_MAX  1e3 /* N.m */
+#define KNEE_ACL_F_MAX   1e4 /* N */
+#define KNEE_ACL_M_MAX   1e3 /* N.m */
+#define KNEE_ACL_K_MAX   1e7 /* N/m, N, N.m/rad */
+
 #define KNEE_MAX_SUBSTEPS  10000000 /* per communication step: h / maxStep */
 #define KNEE_STATE_DOUBLES 12       /* q[5], qdot[5], flexion, iterations of the last step */
 

@@ -989,18 +989,32 @@ static int test_bad_inputs(void)
     knee_model_get_state(m, s0);
     KneeOutputs o0 = *knee_model_outputs(m);
 
-    static const struct {
+    /* non-finite, and the next double beyond each end of the ranges */
+    const struct {
         const char *name;
         double value;
     } cases[] = {
-        {"flexion", NAN},        {"flexion", 2.7},        {"flexion", -0.6},
-        {"load.F[2]", NAN},      {"load.M[3]", INFINITY}, {"acl.F[1]", NAN},
-        {"acl.M[2]", -INFINITY}, {"acl.K[2,2]", NAN},     {"acl.K[6,5]", INFINITY},
+        {"flexion", NAN},
+        {"flexion", nextafter(KNEE_FLEXION_MAX, INFINITY)},
+        {"flexion", nextafter(KNEE_FLEXION_MIN, -INFINITY)},
+        {"load.F[2]", NAN},
+        {"load.M[3]", INFINITY},
+        {"acl.F[1]", NAN},
+        {"acl.M[2]", -INFINITY},
+        {"acl.K[2,2]", NAN},
+        {"acl.K[6,5]", INFINITY},
+        {"load.F[1]", -1e12},
+        {"load.F[3]", nextafter(KNEE_LOAD_F_MAX, INFINITY)},
+        {"load.M[1]", -nextafter(KNEE_LOAD_M_MAX, INFINITY)},
+        {"acl.F[2]", nextafter(KNEE_ACL_F_MAX, INFINITY)},
+        {"acl.M[3]", -nextafter(KNEE_ACL_M_MAX, INFINITY)},
+        {"acl.K[1,6]", nextafter(KNEE_ACL_K_MAX, INFINITY)},
     };
     for (size_t c = 0; c < sizeof cases / sizeof cases[0]; c++) {
         KneeInputs in = good;
-        double *f[] = {&in.flexion, &in.flexion, &in.flexion, &in.loadF[1], &in.loadM[2],
-                       &in.aclF[0], &in.aclM[1], &in.aclK[7], &in.aclK[34]};
+        double *f[] = {&in.flexion,  &in.flexion,  &in.flexion, &in.loadF[1], &in.loadM[2],
+                       &in.aclF[0],  &in.aclM[1],  &in.aclK[7], &in.aclK[34], &in.loadF[0],
+                       &in.loadF[2], &in.loadM[0], &in.aclF[1], &in.aclM[2],  &in.aclK[5]};
         *f[c] = cases[c].value;
         snprintf(g_ctx, sizeof g_ctx, "bad input %s = %g", cases[c].name, cases[c].value);
         err[0] = 0;
@@ -1011,6 +1025,25 @@ static int test_bad_inputs(void)
         knee_model_free(m2);
         knee_model_get_state(m, s1);
         CHECK(!memcmp(s0, s1, sizeof s0) && outputs_equal(&o0, knee_model_outputs(m)), "model changed");
+    }
+    /* each end of each range is accepted (the step may fail to solve, not on the range) */
+    for (int c = 0; c < 12; c++) {
+        KneeInputs in = good;
+        double *f[] = {&in.flexion, &in.loadF[1], &in.loadM[2], &in.aclF[0], &in.aclM[1], &in.aclK[35]};
+        const double lo[] = {KNEE_FLEXION_MIN, -KNEE_LOAD_F_MAX, -KNEE_LOAD_M_MAX,
+                             -KNEE_ACL_F_MAX,  -KNEE_ACL_M_MAX,  -KNEE_ACL_K_MAX};
+        const double hi[] = {KNEE_FLEXION_MAX, KNEE_LOAD_F_MAX, KNEE_LOAD_M_MAX,
+                             KNEE_ACL_F_MAX,   KNEE_ACL_M_MAX,  KNEE_ACL_K_MAX};
+        *f[c / 2] = c % 2 ? hi[c / 2] : lo[c / 2];
+        snprintf(g_ctx, sizeof g_ctx, "input %d at %.17g", c / 2, *f[c / 2]);
+        KneeModel *m2 = knee_model_create(&p, &in, err, sizeof err);
+        CHECK(m2 != NULL, "create: '%s'", err);
+        if (m2) {
+            err[0] = 0;
+            int rc = knee_model_step(m2, &in, 0.001, err, sizeof err);
+            CHECK(rc != KNEE_EINVAL, "step: '%s'", err);
+        }
+        knee_model_free(m2);
     }
     static const struct {
         double h;

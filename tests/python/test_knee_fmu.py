@@ -30,8 +30,12 @@ driven through fmpy's FMU2Slave / FMU3Slave.  What is checked against what:
   with the reason in the log, and the instance goes on unaffected;
 * reset: parameters read back their start values, a rerun equals a fresh
   instance bit for bit;
-* bad inputs (NaN load, flexion out of range) -> Discard naming the input,
-  outputs unchanged, rollback works; bad parameters -> Error at the end of
+* input ranges: every input has min and max in both model descriptions;
+  the FMU accepts each end and refuses the next double outside (and NaN,
+  infinities, load.F = -1e12 N) when it is set, with Error, the element's
+  name, the value printed exactly and the range, changing nothing (a run
+  goes on bit for bit as one that never saw the set); a state carrying such
+  an input is refused; bad parameters -> Error at the end of
   initialization naming the parameter; directional derivatives -> Error;
 * two instances interleaved in one process equal separate runs bit for bit.
 
@@ -699,6 +703,10 @@ def test_bad_states_refused_and_instance_unaffected(version, knee_md, knee_unzip
         "negative mass": (patched(o["mass"], struct.pack("<d", -1.0)), "parameter mass = -1"),
         "model flag 2": (patched(o["section"], struct.pack("<I", 2)), "model flag"),
         "flexion 5 rad": (patched(o["model"] + 80, struct.pack("<d", 5.0)), "flexion = 5"),
+        "load.F[1] -1e12 N": (
+            patched(o["flexion_input"] + 8, struct.pack("<d", -1e12)),
+            "value -1e+12 for 'load.F[1]'",
+        ),
     }
     before = s.outputs()
     for what, (data, reason) in bad.items():
@@ -758,6 +766,113 @@ def test_reset_restores_defaults_and_rerun_equals_fresh(version, knee_md, knee_u
 # 6. Bad inputs and parameters
 
 
+def input_ranges(md) -> dict[str, tuple[float, float]]:
+    """min and max of every input (FMI 3 name) from a model description; in
+    FMI 2 every scalar of a variable must carry the same ones."""
+    out: dict[str, tuple[float, float]] = {}
+    for v in md.modelVariables:
+        if v.causality == "input":
+            base = re.sub(r"\[[\d,]+\]$", "", v.name)
+            r = (float(v.min), float(v.max))
+            assert out.setdefault(base, r) == r, v.name
+    return out
+
+
+# A refused set: "value X for 'NAME' is outside its accepted range [LO, HI]".
+REFUSED = re.compile(r"value (\S+) for '([^']+)' is outside its accepted range \[(\S+), (\S+)\]")
+
+
+def refusals(s: Knee) -> list[tuple[str, float, float, float]]:
+    """(name, value, lo, hi) of each refused set in the log, numbers read back."""
+    return [
+        (m.group(2), float(m.group(1)), float(m.group(3)), float(m.group(4)))
+        for st, msg in s.messages
+        if st == ERROR
+        for m in [REFUSED.search(msg)]
+        if m
+    ]
+
+
+def scalar_name(knee_md, s: Knee, name: str, e: int) -> str:
+    """The FMI 2 name of element e (0-based) of variable name, e.g. acl.K[1,2]."""
+    by_vr = {v.valueReference: v.name for v in knee_md[2].modelVariables}
+    return by_vr[s.vrs[name][0] + e]
+
+
+INPUTS = ["flexion", "load.F", "load.M", "acl.F", "acl.M", "acl.K"]
+
+
+def test_every_input_has_a_range(knee_md):
+    for version in (2, 3):
+        ranges = input_ranges(knee_md[version])
+        assert sorted(ranges) == sorted(INPUTS)
+        assert all(lo < hi for lo, hi in ranges.values())
+    assert input_ranges(knee_md[2]) == input_ranges(knee_md[3])
+
+
+@pytest.mark.parametrize("name", INPUTS)
+@pytest.mark.parametrize("version", VERSIONS)
+def test_input_range_boundaries(version, name, knee_md, knee_unzipped):
+    """The range of the model description is the one the FMU checks, to the
+    last bit: each end accepted when set (and by the step), the next double
+    outside refused with the element's name, the value printed exactly and
+    the range; a refused set changes nothing."""
+    lo, hi = input_ranges(knee_md[version])[name]
+    s = knee(version, knee_md, knee_unzipped).init(flexion=30 * DEG)
+    s.history(load_history(2))
+    state = s.get_state()
+    n = s.sizes[name]
+    for e in sorted({0, n - 1}):
+        element = scalar_name(knee_md, s, name, e)
+        for value in (lo, hi):
+            x = s.get(name)
+            x[e] = value
+            s.messages.clear()
+            assert status_of(s.set, name, x) == OK, (element, value, s.log())
+            assert s.get(name)[e] == value
+            s.messages.clear()
+            status_of(s.fmu.doStep, s.t, H)  # the step may fail to solve, not on the range
+            assert "outside" not in s.log() and element not in s.log(), s.log()
+            s.set_state(state)
+        before = s.get(name)
+        for value in (np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf), -1e300, np.nan, np.inf):
+            x = before.copy()
+            x[e] = value
+            s.messages.clear()
+            assert status_of(s.set, name, x) == ERROR, (element, value)
+            assert bits(s.get(name)) == bits(before), element
+            got = refusals(s)
+            assert len(got) == 1, s.log()
+            what, printed, got_lo, got_hi = got[0]
+            assert what == element and (got_lo, got_hi) == (lo, hi), s.log()
+            assert printed == value or (np.isnan(value) and np.isnan(printed)), s.log()
+    s.free_state(state)
+    s.close()
+
+
+@pytest.mark.parametrize("version", VERSIONS)
+def test_huge_load_refused_and_run_unaffected(version, knee_md, knee_unzipped):
+    """The adversarial finding: load.F = -1e12 N was accepted and moved the
+    tibia 150 km in one 1 ms step.  Now the set is refused, also when the
+    good elements come first in the same call, and the run goes on as if it
+    had not been made."""
+    k, n = 3, 5
+    s = knee(version, knee_md, knee_unzipped).init(flexion=30 * DEG)
+    s.history(load_history(k))
+    before = s.get("load.F")
+    for F in ((-1e12, 0.0, 0.0), (50.0, 20.0, -1e12)):
+        s.messages.clear()
+        assert status_of(s.set, "load.F", F) == ERROR
+        assert bits(s.get("load.F")) == bits(before)
+        (what, printed, _, _), *_ = refusals(s)
+        assert what == f"load.F[{F.index(-1e12) + 1}]" and printed == -1e12, s.log()
+    reference = knee(version, knee_md, knee_unzipped, "reference").init(flexion=30 * DEG)
+    reference.history(load_history(k))
+    assert bits(s.history(load_history(n, k))) == bits(reference.history(load_history(n, k)))
+    s.close()
+    reference.close()
+
+
 @pytest.mark.parametrize(
     "bad, name",
     [
@@ -767,25 +882,28 @@ def test_reset_restores_defaults_and_rerun_equals_fresh(version, knee_md, knee_u
     ],
 )
 @pytest.mark.parametrize("version", VERSIONS)
-def test_bad_input_discards_the_step(version, bad, name, knee_md, knee_unzipped):
+def test_bad_input_refused_when_set(version, bad, name, knee_md, knee_unzipped):
+    """In initialization mode and in step mode: Error at the set naming the
+    input, nothing changed, the run goes on as a reference that never saw it."""
     k, n = 6, 6
-    s = knee(version, knee_md, knee_unzipped).init(flexion=30 * DEG)
+    s = knee(version, knee_md, knee_unzipped)
+    s.enter_init()
+    for var, value in bad.items():
+        s.messages.clear()
+        assert status_of(s.set, var, value) == ERROR
+        assert any(st == ERROR and f"'{name}'" in msg for st, msg in s.messages), s.log()
+    s.set_load(30 * DEG)
+    s.fmu.exitInitializationMode()
     s.history(load_history(k))
-    before_state = s.get_state()
     before, t = s.outputs(), s.t
     phi, F, M = load_history(1, k)[0]
     s.set_load(phi, F, M)
     for var, value in bad.items():
-        s.set(var, value)
-    s.messages.clear()
-    assert status_of(s.fmu.doStep, s.t, H) == DISCARD
-    assert any(st == DISCARD and name in msg for st, msg in s.messages), s.log()
+        s.messages.clear()
+        assert status_of(s.set, var, value) == ERROR
+        assert any(st == ERROR and f"'{name}'" in msg for st, msg in s.messages), s.log()
     assert bits(s.outputs()) == bits(before)
     assert s.get("time")[0] == t
-    # FMI 2: no stepping in 'step failed'; FMI 3 stays in step mode (the same bad input: Discard)
-    assert status_of(s.fmu.doStep, s.t, H) == (ERROR if version == 2 else DISCARD)
-    s.set_state(before_state)  # the master's rollback
-    s.free_state(before_state)
     reference = knee(version, knee_md, knee_unzipped, "reference").init(flexion=30 * DEG)
     reference.history(load_history(k))
     assert bits(s.history(load_history(n, k))) == bits(reference.history(load_history(n, k)))
