@@ -153,14 +153,21 @@ int acl_model_pose_jacobian(AclModel *m, double *J, char *err, size_t errLen);
  * parameters, a fingerprint of the model's constants, the pose, the particle
  * positions and velocities, the quasistatic predictor's history, the adaptive
  * solvers' internal step and the last step's statistics.  A model restored from it steps and outputs bit for bit
- * as the saved one. */
+ * as the saved one (the quasistatic residual is recomputed from the
+ * particles: the same bits when the step's last pose increment had the
+ * largest, model_state.c). */
 size_t acl_model_state_size(const AclModel *m);
 /* Writes acl_model_state_size(m) bytes; nonzero (and a message) if size is smaller. */
 int acl_model_state_write(const AclModel *m, unsigned char *buf, size_t size, char *err, size_t errLen);
 /* Restores a state into m.  Refuses (nonzero, a message, m unchanged) a
  * malformed or truncated state (wrong tag, version, counts or size, a
- * non-finite value, parameters out of range) and a state of another model
- * (other N or M, other parameters, other specimen data). */
+ * non-finite value, parameters out of range, a pose that is no rotation) and
+ * a state of another model (other N or M, other parameters, other specimen
+ * data): 1; and one of this model whose content it could not have
+ * (particles off their insertions or beyond the stretch bound, outputs that
+ * would not be finite: model_state.c): ACL_STATE_CONTENT_REFUSED.  The
+ * outputs are recomputed from the restored particles. */
+#define ACL_STATE_CONTENT_REFUSED 2
 int acl_model_state_read(AclModel *m, const unsigned char *buf, size_t size, char *err, size_t errLen);
 /* Checks a state as far as possible without a model; gives its fiber and
  * particle counts and parameters (any output may be NULL). */

@@ -14,9 +14,9 @@
 #include "vec3.h"
 
 #define STRAIGHT_ANGLE  1e-6 /* rad: rest angles below are rounding of a straight fiber */
-/* Input poses: orthonormality errors of tibia.R used as given, and repaired
- * (replaced by the nearest rotation) up to; refused beyond. */
-#define ROTATION_EXACT  1e-6
+/* Input poses: orthonormality errors of tibia.R repaired (replaced by the
+ * nearest rotation) up to; refused beyond (used as given up to
+ * ACL_ROTATION_EXACT, model_internal.h). */
 #define ROTATION_REPAIR 1e-3
 /* A pose that stretches a fiber beyond this multiple of its rest length is
  * refused: several times the ligament's failure strain (~15-30 %), far
@@ -206,7 +206,7 @@ int acl_model_set_stiffness_scale(AclModel *m, double scale, char *err, size_t e
 }
 
 /* The pose the model is driven to, from the pose it was given: finite; R a
- * rotation to within ROTATION_EXACT (rounding, or the finite differences of
+ * rotation to within ACL_ROTATION_EXACT (rounding, or the finite differences of
  * a master's Jacobian: used as given), or to within ROTATION_REPAIR (replaced
  * by the nearest rotation, with a warning); no fiber's insertion distance
  * above MAX_STRETCH times its rest length.  Nonzero, with the reason in err,
@@ -220,18 +220,18 @@ static int accept_pose(const AclModel *m, const double in[12], double out[12], c
         }
     memcpy(out, in, 12 * sizeof(double));
     double e = acl_pose_orthonormality_error(in);
-    if (e > ROTATION_EXACT) {
+    if (e > ACL_ROTATION_EXACT) {
         if (e > ROTATION_REPAIR || acl_pose_nearest_rotation(in + 3, out + 3)) {
             snprintf(err, errLen,
                      "tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %.3g (accepted: %g, "
                      "re-orthonormalized up to %g)",
-                     e, ROTATION_EXACT, ROTATION_REPAIR);
+                     e, ACL_ROTATION_EXACT, ROTATION_REPAIR);
             return 1;
         }
         acl_log(m, ACL_LOG_WARNING,
                 "tibia.R is not orthonormal (|R^T R - I|, |det R - 1| up to %.3g > %g): replaced by the nearest "
                 "rotation",
-                e, ROTATION_EXACT);
+                e, ACL_ROTATION_EXACT);
     }
     for (int f = 0; f < m->lig.N; f++) {
         double tib[3], rest = acl_rest_length(m, f);

@@ -35,13 +35,17 @@
 #include "band.h"
 #include "connectors.h"
 
-#define ACL_PI         3.14159265358979323846
-#define ACL_BAND_KD    8 /* one fiber's Newton matrix is block pentadiagonal in 3D particles */
+#define ACL_PI             3.14159265358979323846
+#define ACL_BAND_KD        8 /* one fiber's Newton matrix is block pentadiagonal in 3D particles */
 /* quasistatic: earlier equilibria the predictor extrapolates from (a
  * parabola; a cubic through four was measured worse on the default
  * specimen's motions: 2.77 against 2.66 iterations per fiber and pose) */
-#define ACL_HISTORY    2
-#define ACL_GROW_AFTER 4 /* explicit: accepted steps in a row before the step grows */
+#define ACL_HISTORY        2
+#define ACL_GROW_AFTER     4 /* explicit: accepted steps in a row before the step grows */
+/* Orthonormality error (|R^T R - I|, |det R - 1|) of tibia.R up to which a
+ * pose is used as given (rounding, or a master's finite differences): the
+ * largest a state's pose can have (model.c, model_state.c). */
+#define ACL_ROTATION_EXACT 1e-6
 
 /* Statistics of a step, as AclOutputs gives them. */
 typedef struct {
@@ -86,7 +90,7 @@ typedef struct {
     SCALAR(F64, st.residual, 0.0, INFINITY, "the residual of the last step")                                           \
     SCALAR(I32, st.steps, 0, INT32_MAX, "the internal steps of the last step")                                         \
     SCALAR(I32, st.rejected, 0, INT32_MAX, "the rejected internal steps of the last step")                             \
-    SCALAR(F64, st.error, 0.0, INFINITY, "the error estimate of the last step")                                        \
+    SCALAR(F64, st.error, 0.0, 1.0, "the error estimate of the last step")                                             \
     SCALAR(F64, hNext, 0.0, p->maxStep, "the next internal step")                                                      \
     SCALAR(I32, grown, 0, ACL_GROW_AFTER - 1, "the accepted steps in a row")
 #define ACL_STATE_ARRAYS(ARRAY)                                                                                        \

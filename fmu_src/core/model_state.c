@@ -25,8 +25,26 @@
  * Every f64 must be finite.  This is all a step depends on (the rest of the
  * model is scratch overwritten before use, or constants covered by the
  * fingerprint), so a restored model continues bit for bit as the saved one
- * would have; the outputs are not stored but recomputed from it, which gives
- * the same bits in the same binary. */
+ * would have.
+ *
+ * A checksum only tells a state was not damaged by accident, so a state is
+ * also checked for content (check_content): the pose's tibia.R a rotation
+ * (within ACL_ROTATION_EXACT, as a step uses one given); each fiber's femoral
+ * insertion where it is fixed and its tibial one where the pose puts it
+ * (within INSERTION_TOLERANCE); no segment of the particles, or of the
+ * predictor's earlier equilibria in use, longer than RESTORE_STRETCH times its
+ * rest length; the error estimate within its tolerance (<= 1), with the
+ * quasistatic solver the residual too (each solve converged).  The outputs
+ * are not stored but recomputed from the restored particles, with the
+ * quasistatic solver the residual too: the equilibrium residual there (the
+ * largest elastic force on a free particle, what its Newton tests; the same
+ * bits as the saved one when the step's last pose increment had the largest).
+ * A dynamic solver's residual is that of its last backward Euler solve,
+ * whose start the state does not hold, so it is restored as saved (the
+ * equilibrium residual at its particles is another quantity, the force that
+ * inertia and damping balance: 3e-3..9e-2 N where the solve's was below
+ * 1e-6 N along the default trajectory).  A state whose outputs would not all
+ * be finite is refused. */
 #include <math.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -34,10 +52,22 @@
 
 #include "model_internal.h"
 #include "params.h"
+#include "pose.h"
 #include "state.h"
+#include "vec3.h"
 
 #define ACL_MODEL_STATE_TAG     UINT32_C(0x4D4C4341)
 #define ACL_MODEL_STATE_VERSION 4u
+
+/* The content of a restored state (see above).  A valid solve never comes
+ * near RESTORE_STRETCH: a pose is refused beyond 2 times a fiber's rest length
+ * between its insertions (model.c), the ligament ruptures at 1.15-1.3, and
+ * the largest segment stretch measured along the default specimen's
+ * trajectories and the stability envelope is given in docs/fmi-interface.md.
+ * Each segment bounded, so is each fiber's chain (its rest length is the sum
+ * of its segments'). */
+#define RESTORE_STRETCH     3.0
+#define INSERTION_TOLERANCE 1e-9 /* m: the insertions are placed, not solved for */
 
 /* The scalar codecs of the state lists. */
 #define BYTES_I32 4
@@ -218,7 +248,113 @@ static int check_state(const unsigned char *buf, size_t size, StateHeader *h, ch
         return acl_sr_fail(&r, "model state of %zu bytes, %zu expected for %d fibers of %d particles", size, expected,
                            h->N, h->M);
     h->dataPos = r.pos;
-    return read_fields(&r, &h->p, 3 * (size_t)h->N * (size_t)h->M, &scratch);
+    if (read_fields(&r, &h->p, 3 * (size_t)h->N * (size_t)h->M, &scratch)) return 1;
+    double e = acl_pose_orthonormality_error(scratch.pose);
+    if (!(e <= ACL_ROTATION_EXACT))
+        return acl_sr_fail(&r, "the pose's tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %.3g (at most %g)",
+                           e, ACL_ROTATION_EXACT);
+    return 0;
+}
+
+/* Fibers' particles x (3NM) of a state of m: the femoral insertions where
+ * they are fixed, no segment beyond RESTORE_STRETCH times its rest length.
+ * Nonzero, with the reason, if not. */
+static int check_shape(const AclModel *m, const double *x, const char *what, char *err, size_t errLen)
+{
+    const int M = m->lig.M;
+    for (int f = 0; f < m->lig.N; f++) {
+        const double *xf = acl_particle(m, (double *)x, f, 0);
+        double off = v3_dist(xf, acl_particle(m, m->lig.matrixFemur, f, 0)); /* u_0: the femoral insertion */
+        if (!(off <= INSERTION_TOLERANCE)) {
+            snprintf(err, errLen, "%s: fiber %d's femoral insertion is %.3g m from where it is fixed", what, f + 1,
+                     off);
+            return 1;
+        }
+        for (int s = 0; s < M - 1; s++) {
+            double d = v3_dist(xf + 3 * s, xf + 3 * (s + 1)), d0 = m->lig.axial[f * (M - 1) + s].d0;
+            if (!(d <= RESTORE_STRETCH * d0)) {
+                snprintf(err, errLen,
+                         "%s: segment %d of fiber %d is %.4g m long, %.4g times its rest length %.4g m (at most %g)",
+                         what, s + 1, f + 1, d, d / d0, d0, RESTORE_STRETCH);
+                return 1;
+            }
+        }
+    }
+    return 0;
+}
+
+/* The content of state s of m (see the top of this file, check_state has
+ * checked its pose's rotation); nonzero, with the reason, if refused. */
+static int check_content(const AclModel *m, const AclState *s, char *err, size_t errLen)
+{
+    const int M = m->lig.M;
+    for (int f = 0; f < m->lig.N; f++) {
+        double at[3];
+        acl_pose_apply(s->pose, m->lig.tibiaLocal + 3 * f, at);
+        double off = v3_dist(acl_particle(m, s->x, f, M - 1), at);
+        if (!(off <= INSERTION_TOLERANCE)) {
+            snprintf(err, errLen, "fiber %d's tibial insertion is %.3g m from where the state's pose puts it", f + 1,
+                     off);
+            return 1;
+        }
+    }
+    /* every quasistatic solve converged within the tolerance (a dynamic one
+     * may have accepted its rounding floor, which the state cannot tell) */
+    if (m->lig.p.solver == ACL_SOLVER_QUASISTATIC && !(s->st.residual <= m->lig.p.tolerance)) {
+        snprintf(err, errLen, "the residual of the last step %.3g N exceeds the tolerance %.3g N", s->st.residual,
+                 m->lig.p.tolerance);
+        return 1;
+    }
+    if (check_shape(m, s->x, "the particle positions", err, errLen)) return 1;
+    if (s->history >= 1 && check_shape(m, s->xPrev, "the previous equilibrium", err, errLen)) return 1;
+    if (s->history >= 2 && check_shape(m, s->xPrev2, "the equilibrium before the previous", err, errLen)) return 1;
+    return 0;
+}
+
+/* The name of the first non-finite output of m, or NULL. */
+static const char *non_finite_output(const AclModel *m)
+{
+    const AclOutputs *o = &m->out;
+    const size_t N = (size_t)m->lig.N;
+    const struct {
+        const char *name;
+        const double *x;
+        size_t n;
+    } arrays[] = {
+        {"fiber.shape", o->fiberShape, 3 * N * ACL_SHAPE_POINTS},
+        {"fiber.force", o->fiberForce, N},
+        {"fiber.length", o->fiberLength, N},
+        {"fiber.chord", o->fiberChord, N},
+        {"fiber.strain", o->fiberStrain, N},
+        {"tibia.F", o->tibiaF, 3},
+        {"tibia.M", o->tibiaM, 3},
+        {"femur.F", o->femurF, 3},
+        {"ligament.force", &o->ligamentForce, 1},
+        {"area", o->area, 3},
+        {"volume", &o->volume, 1},
+        {"energy", &o->energy, 1},
+        {"kineticEnergy", &o->kineticEnergy, 1},
+        {"residual", &o->residual, 1},
+    };
+    for (size_t a = 0; a < sizeof arrays / sizeof arrays[0]; a++)
+        for (size_t i = 0; i < arrays[a].n; i++)
+            if (!isfinite(arrays[a].x[i])) return arrays[a].name;
+    return NULL;
+}
+
+static void swap_states(AclModel *m)
+{
+    AclState t = m->state;
+    m->state = m->saved;
+    m->saved = t;
+}
+
+/* The equilibrium residual at m's particles (the stored one is not used). */
+static double equilibrium_residual(AclModel *m)
+{
+    acl_place_matrix(m, m->state.pose);
+    acl_objective(m, NULL, m->state.x, 0, m->lig.N, m->work.grad, 0, NULL);
+    return acl_residual(m, m->work.grad, 0, m->lig.N);
 }
 
 int acl_model_state_peek(const unsigned char *buf, size_t size, int *nFibers, int *nParticles, AclParams *p, char *err,
@@ -263,15 +399,35 @@ int acl_model_state_read(AclModel *m, const unsigned char *buf, size_t size, cha
                  (unsigned long long)h.fingerprint, (unsigned long long)mine);
         return 1;
     }
+    /* read into m->saved (acl_model_step's backup, free between steps), so
+     * that m is unchanged if the content is refused */
     acl_sr_init(&r, buf, size, err, errLen);
     acl_sr_bytes(&r, NULL, h.dataPos, "the header");
-    if (read_fields(&r, &h.p, acl_state_length(m), &m->state)) return 1; /* cannot fail: check_state read the same */
-    m->jacobianValid = 0;
-    if (m->lig.p.stiffnessScale != h.p.stiffnessScale) {
+    if (read_fields(&r, &h.p, acl_state_length(m), &m->saved)) return 1; /* cannot fail: check_state read the same */
+    if (check_content(m, &m->saved, why, sizeof why)) {
+        snprintf(err, errLen, "the state's content is refused: %s", why);
+        return ACL_STATE_CONTENT_REFUSED;
+    }
+    double scale = m->lig.p.stiffnessScale;
+    swap_states(m); /* m->state is the restored one, m->saved the one before */
+    if (scale != h.p.stiffnessScale) {
         m->lig.p.stiffnessScale = h.p.stiffnessScale;
         acl_apply_stiffness_scale(m);
     }
+    if (m->lig.p.solver == ACL_SOLVER_QUASISTATIC) m->state.st.residual = equilibrium_residual(m);
     acl_compute_outputs(m);
+    const char *bad = non_finite_output(m);
+    if (bad) {
+        snprintf(err, errLen, "the state's content is refused: its output %s would not be finite", bad);
+        swap_states(m);
+        if (scale != m->lig.p.stiffnessScale) {
+            m->lig.p.stiffnessScale = scale;
+            acl_apply_stiffness_scale(m);
+        }
+        acl_compute_outputs(m); /* a function of the state: the outputs as they were */
+        return ACL_STATE_CONTENT_REFUSED;
+    }
+    m->jacobianValid = 0;
     return 0;
 }
 

@@ -455,8 +455,15 @@ FmuStatus fmu_model_state_apply(FmuModel *m, const char *fn, const unsigned char
     memcpy(spec, d.specimen, d.specimenLen);
     spec[d.specimenLen] = '\0';
     if (d.model) {
+        int refused = 0;
         err[0] = '\0';
-        if (!m->model || acl_model_state_read(m->model, d.model, d.modelSize, err, sizeof err) != 0) {
+        if (m->model) refused = acl_model_state_read(m->model, d.model, d.modelSize, err, sizeof err);
+        if (refused == ACL_STATE_CONTENT_REFUSED) { /* it fits this model: rebuilding would refuse it again */
+            fmu_log(m->in, FMU_ERROR, "%s: state refused: %s", fn, err);
+            free(spec);
+            return FMU_ERROR;
+        }
+        if (!m->model || refused) {
             /* The instance's model does not fit (or there is none): build
              * the saved one from the saved specimen and parameters. */
             AclSpecimen loaded;

@@ -126,6 +126,10 @@ FmuStatus fmu_enter_initialization(FmuInstance *in, int startTimeGiven, double s
         fmu_log(in, FMU_ERROR, "%s: the start time is not finite", fn);
         return FMU_ERROR;
     }
+    if (fabs(in->startTime) > FMU_MAX_TIME) {
+        fmu_log(in, FMU_ERROR, "%s: the start time %g is beyond +-%g s", fn, in->startTime, FMU_MAX_TIME);
+        return FMU_ERROR;
+    }
     in->time = in->startTime;
     in->state = ST_INIT;
     return FMU_OK;
@@ -154,6 +158,10 @@ FmuStatus fmu_do_step(FmuInstance *in, double t, double h)
     if (!isfinite(t) || fabs(t - in->time) > 1e-9 * fmax(1.0, fabs(in->time))) {
         fmu_log(in, FMU_ERROR, "%s: the current communication point %.17g is not the FMU's time %.17g", fn, t,
                 in->time);
+        return FMU_ERROR;
+    }
+    if (!(t + h <= FMU_MAX_TIME)) {
+        fmu_log(in, FMU_ERROR, "%s: the step would end at t = %g, beyond %g s", fn, t + h, FMU_MAX_TIME);
         return FMU_ERROR;
     }
     err[0] = '\0';

@@ -24,6 +24,11 @@ enum {
 };
 #define ST_ANY (ST_INSTANTIATED | ST_INIT | ST_STEP | ST_DISCARDED | ST_TERMINATED)
 
+/* s: the largest |time| the FMU runs at (start time, communication points,
+ * a restored state's times), 32 years of simulated knee motion; doubles
+ * still resolve 1.2e-7 s there, so that time advances with every step. */
+#define FMU_MAX_TIME 1e9
+
 /* Logging categories (the LogCategories of both model descriptions). */
 enum {
     LOG_EVENTS = 1 << 0,

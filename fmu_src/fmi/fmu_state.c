@@ -1,4 +1,5 @@
 /* FMU states: the state objects and their serialization (fmu_instance.h). */
+#include <math.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -34,7 +35,7 @@
  * Deserializing checks everything: sizes, magic, byte order, version, the
  * double layout, the checksum, the token (a state of another FMU is refused
  * by name), the FMI state and its consistency with the presence of a built
- * model, finite times, and the adapter's section (fmu_model_state_check).
+ * model, the times (check_times), and the adapter's section (fmu_model_state_check).
  * Setting a state then restores the section into the instance's model
  * (fmu_model_state_apply), which may rebuild it. */
 
@@ -98,6 +99,28 @@ typedef struct {
     const unsigned char *section; /* the adapter's, within the bytes */
     size_t sectionSize;
 } DecodedState;
+
+/* The times of a state are those an instance can have: within
+ * FMU_MAX_TIME; in initialization mode the start time, after it not before
+ * the start time (in 'instantiated' the time is not used yet). */
+static int check_times(const DecodedState *d, char *err, size_t errLen)
+{
+    if (!(fabs(d->startTime) <= FMU_MAX_TIME && fabs(d->time) <= FMU_MAX_TIME)) {
+        snprintf(err, errLen, "the start time %.17g or the time %.17g is beyond +-%g s", d->startTime, d->time,
+                 FMU_MAX_TIME);
+        return 1;
+    }
+    if (d->fmiState == ST_INIT && d->time != d->startTime) {
+        snprintf(err, errLen, "a state in initialization mode at t = %.17g, not its start time %.17g", d->time,
+                 d->startTime);
+        return 1;
+    }
+    if (d->fmiState != ST_INSTANTIATED && d->fmiState != ST_INIT && d->time < d->startTime) {
+        snprintf(err, errLen, "the time %.17g is before the start time %.17g", d->time, d->startTime);
+        return 1;
+    }
+    return 0;
+}
 
 /* Checks a serialized state completely; returns nonzero with the reason. */
 static int decode_state(const unsigned char *bytes, size_t size, DecodedState *d, char *err, size_t errLen)
@@ -176,6 +199,7 @@ static int decode_state(const unsigned char *bytes, size_t size, DecodedState *d
     acl_sr_finite(&r, &d->time, 1, "the time");
     acl_sr_u64(&r, &sectionSize, "the size of the model's section");
     if (r.failed) return 1;
+    if (check_times(d, why, sizeof why)) return acl_sr_fail(&r, "%s", why);
     if (sectionSize != (uint64_t)(r.size - r.pos))
         return acl_sr_fail(&r, "the model's section has %llu bytes, %zu are left before the checksum",
                            (unsigned long long)sectionSize, r.size - r.pos);
@@ -289,6 +313,16 @@ FmuStatus fmu_set_state(FmuInstance *in, const char *fn, void *state)
     in->startTime = d.startTime;
     in->time = d.time;
     in->state = d.fmiState;
+    if (in->state == ST_DISCARDED && in->version == FMU_FMI3) {
+        /* FMI 2's stepFailed: the model and time are as before the failed
+         * step, which in FMI 3 (no such state: Discard stays in step mode)
+         * is step mode */
+        in->state = ST_STEP;
+        fmu_log(in, FMU_OK,
+                "%s: a state saved in FMI 2's 'step failed' restored as step mode at t = %g, as before "
+                "the failed step",
+                fn, in->time);
+    }
     return FMU_OK;
 }
 

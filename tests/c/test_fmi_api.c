@@ -792,6 +792,8 @@ static void fmi3_state_machine(const Fmi3Api *a)
     EXPECT_STATUS(OK, a->SetFloat64(c, &par, 1, &x, 1));
     EXPECT_ERROR(&lg, "the start time is not finite",
                  a->EnterInitializationMode(c, fmi3False, 0.0, NAN, fmi3False, 0.0));
+    EXPECT_ERROR(&lg, "the start time 1e+10 is beyond +-1e+09 s",
+                 a->EnterInitializationMode(c, fmi3False, 0.0, 1e10, fmi3False, 0.0));
     EXPECT_STATUS(OK, a->EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
     EXPECT_ERROR(&lg, "illegal call sequence", a->EnterInitializationMode(c, fmi3False, 0.0, 0.0, fmi3False, 0.0));
     EXPECT_ERROR(&lg, "illegal call sequence", a->DoStep(c, 0.0, H, fmi3True, NULL, NULL, NULL, NULL));

@@ -10,7 +10,9 @@
  *   - malformed states (truncated, wrong tag or version, a NaN, a parameter
  *     out of range) and states of another model (other parameters, other
  *     specimen data, other M, other N) are refused with a message, and the
- *     model they were offered to is unchanged.
+ *     model they were offered to is unchanged;
+ *   - states of this model whose content it could not have (test_content)
+ *     are refused, the model unchanged.
  *
  * Usage: test_model_state [scratch-directory [repository]]  (defaults: ".", "."). */
 #include "acl_model.h"
@@ -331,6 +333,100 @@ static int test_refusals(const char *specimenPath, const AclSpecimen *s)
     return 0;
 }
 
+/* Writes the f64 v at offset off of a copy of buf into bad. */
+static void edit_f64(unsigned char *bad, const unsigned char *buf, size_t size, size_t off, double v)
+{
+    AclStateWriter w;
+    memcpy(bad, buf, size);
+    acl_sw_init(&w, bad + off, 8);
+    acl_sw_f64(&w, v);
+}
+
+/* expect_refused, for a state of this model whose content it could not have. */
+static void expect_content_refused(AclModel *m, const unsigned char *bad, size_t size, const char *want,
+                                   const char *what)
+{
+    char err[512] = "";
+    expect_refused(m, bad, size, want, what);
+    CHECK(acl_model_state_read(m, bad, size, err, sizeof err) == ACL_STATE_CONTENT_REFUSED, "%s: %s", what, err);
+}
+
+/* A state's content is checked (model_state.c): particles off their
+ * insertions or beyond the stretch bound, a pose that is no rotation, a
+ * quasistatic residual above the tolerance, an error estimate above 1, and
+ * velocities whose kinetic energy overflows are refused, the model unchanged;
+ * a stored residual is not what a quasistatic restore reports. */
+static int test_content(const AclSpecimen *s)
+{
+    char err[512];
+    snprintf(g_ctx, sizeof g_ctx, "content");
+    AclParams p;
+    acl_params_default(&p);
+    const int M = p.particlesPerFiber;
+    double pose[12];
+    flexion_pose(5.0, pose);
+    AclModel *m = acl_model_create(s, &p, pose, NULL, err, sizeof err);
+    REQUIRE(m != NULL);
+    flexion_pose(10.0, pose);
+    REQUIRE(acl_model_step(m, pose, 0.01, err, sizeof err) == 0);
+    size_t size = 0;
+    unsigned char *buf = state_of(m, &size), *bad = malloc(size);
+    REQUIRE(buf && bad);
+    const size_t tibial = OFF_X + 8 * 3 * (size_t)(M - 1), freeKnot = OFF_X + 8 * 3 * 5;
+    const double *x = acl_model_particles(m, 0);
+
+    edit_f64(bad, buf, size, tibial, x[3 * (M - 1)] + 0.5);
+    expect_content_refused(m, bad, size, "fiber 1's tibial insertion is 0.5 m", "a tibial knot 0.5 m off");
+    edit_f64(bad, buf, size, OFF_X, x[0] + 1e-3);
+    expect_content_refused(m, bad, size, "fiber 1's femoral insertion is 0.001 m", "a femoral knot moved 1 mm");
+    edit_f64(bad, buf, size, freeKnot, 1e300);
+    expect_content_refused(m, bad, size, "segment 5 of fiber 1 is inf m long", "a knot at 1e300");
+    edit_f64(bad, buf, size, freeKnot, x[15] + 0.5);
+    expect_content_refused(m, bad, size, "times its rest length", "a free knot 0.5 m off");
+    edit_f64(bad, buf, size, OFF_HISTORY + 8, 1e300);
+    expect_content_refused(m, bad, size, "exceeds the tolerance", "a residual of 1e300");
+    memcpy(bad, buf, size);
+    for (int i = 0; i < 9; i++) {
+        AclStateWriter w;
+        acl_sw_init(&w, bad + OFF_HISTORY - 72 + 8 * i, 8);
+        acl_sw_f64(&w, 0.0);
+    }
+    expect_refused(m, bad, size, "tibia.R is not a rotation", "a zero rotation");
+    CHECK(acl_model_state_peek(bad, size, NULL, NULL, NULL, err, sizeof err) != 0, "peek of a zero rotation");
+    edit_f64(bad, buf, size, OFF_HISTORY + 24, 2.0);
+    expect_refused(m, bad, size, "the error estimate", "an error estimate of 2");
+
+    /* the residual reported is the equilibrium residual, whatever was stored */
+    double tol = p.tolerance, reported = acl_model_outputs(m)->residual;
+    AclModel *target = acl_model_create(s, &p, pose, NULL, err, sizeof err);
+    REQUIRE(target != NULL);
+    edit_f64(bad, buf, size, OFF_HISTORY + 8, 0.5 * tol);
+    CHECK(acl_model_state_read(target, bad, size, err, sizeof err) == 0, "a residual within the tolerance: %s", err);
+    CHECK(acl_model_outputs(target)->residual == reported, "the residual reported after a restore is %.17g, not %.17g",
+          acl_model_outputs(target)->residual, reported);
+    acl_model_free(target);
+    free(buf);
+    acl_model_free(m);
+
+    /* velocities: finite, but a kinetic energy that overflows */
+    p.solver = ACL_SOLVER_BACKWARD_EULER;
+    flexion_pose(5.0, pose);
+    m = acl_model_create(s, &p, pose, NULL, err, sizeof err);
+    REQUIRE(m != NULL);
+    flexion_pose(6.0, pose);
+    REQUIRE(acl_model_step(m, pose, 0.01, err, sizeof err) == 0);
+    buf = state_of(m, &size);
+    REQUIRE(buf);
+    edit_f64(bad, buf, size, OFF_X + 8 * 3 * (size_t)s->nFibers * (size_t)M + 8 * 3 * 5, 1e200);
+    expect_content_refused(m, bad, size, "kineticEnergy would not be finite", "a velocity of 1e200 m/s");
+    CHECK(acl_model_state_read(m, buf, size, err, sizeof err) == 0, "the intact state is accepted: %s", err);
+    free(buf);
+    free(bad);
+    acl_model_free(m);
+    g_ctx[0] = '\0';
+    return 0;
+}
+
 int main(int argc, char **argv)
 {
     const char *repo = argc > 2 ? argv[2] : ".";
@@ -347,6 +443,7 @@ int main(int argc, char **argv)
     test_round_trip(&s, ACL_SOLVER_IMPLICIT, 0.01);
     test_round_trip(&s, ACL_SOLVER_EXPLICIT, 1e-4); /* internal steps of ~1e-7 s: keep it short */
     test_refusals(path, &s);
+    test_content(&s);
     acl_specimen_free(&s);
     return check_finish();
 }
