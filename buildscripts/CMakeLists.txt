@@ -135,7 +135,7 @@ set(KNEE_DIR "${ACL_REPO}/fmu_src/knee")
 set(KNEE_GEN_DIR "${CMAKE_BINARY_DIR}/knee/generated")
 file(GLOB KNEE_SOURCES CONFIGURE_DEPENDS "${KNEE_DIR}/*.c")
 set(KNEE_SOURCE_NAMES "")
-set(KNEE_SHARED_CORE_SOURCES "${CORE_DIR}/state.c" "${CORE_DIR}/pose.c")
+set(KNEE_SHARED_CORE_SOURCES "${CORE_DIR}/state.c" "${CORE_DIR}/pose.c" "${CORE_DIR}/number_text.c")
 foreach(f IN LISTS KNEE_SOURCES KNEE_SHARED_CORE_SOURCES FMI_LAYER_SOURCES ITEMS
         "${FMI_DIR}/knee_adapter.c")
     get_filename_component(name "${f}" NAME)

@@ -32,8 +32,9 @@ fi
 out=$repo/build-fuzz
 bin=$out/fuzz_specimen
 mkdir -p "$out"
-# Only the parser's files and the rotation functions its checks use.
-sources=("$repo/tests/fuzz/fuzz_specimen.c" "$repo"/fmu_src/core/specimen*.c "$repo/fmu_src/core/pose.c")
+# Only the parser's files and the rotation and number-text functions its checks use.
+sources=("$repo/tests/fuzz/fuzz_specimen.c" "$repo"/fmu_src/core/specimen*.c "$repo/fmu_src/core/pose.c"
+         "$repo/fmu_src/core/number_text.c")
 cflags=(-std=c99 -g -O1 -fno-omit-frame-pointer
         -fsanitize=fuzzer,address,undefined -fno-sanitize-recover=all
         -Wall -Wextra -Wpedantic -Werror -I "$repo/fmu_src/core")

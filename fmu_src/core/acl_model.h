@@ -73,6 +73,19 @@ typedef struct {
  * particlesPerFiber (for drawing the ligament, the paper's Fig. 19). */
 #define ACL_SHAPE_POINTS 11
 
+/* Plausibility bounds (docs/fmi-interface.md).  No step or initialization
+ * reports a force beyond ACL_MAX_FORCE (about 45 times the human ACL's
+ * failure load, 2160 N: Woo et al. 1991), a moment beyond ACL_MAX_MOMENT
+ * (that force at 0.1 m, the size of the knee) or a non-finite output: it
+ * fails instead.  A dynamic step whose pose change would move a tibial insertion
+ * faster than ACL_MAX_INSERTION_SPEED (no knee motion comes near; the tibia
+ * of a sprinting leg moves at a few m/s) is refused before it is integrated. */
+#define ACL_MAX_FORCE_TEXT      "1e5"
+#define ACL_MAX_FORCE           1e5 /* N */
+#define ACL_MAX_MOMENT_TEXT     "1e4"
+#define ACL_MAX_MOMENT          1e4   /* N m */
+#define ACL_MAX_INSERTION_SPEED 100.0 /* m/s */
+
 typedef struct {
     int nFibers;
     double *fiberShape;     /* m, femur frame, [fiber][point][xyz], zero if !geometryOutputs */

@@ -53,6 +53,9 @@
       "the energy-balance tolerance")                                                                                  \
     X(matrixStiffness, Real, 1000.0, 0.0, 1e9, CLOSED, "N/m2", FIXED,                                                  \
       "Ground substance: stiffness per unit fiber length holding each particle at its place in the rest shape "        \
-      "carried by the bones; slack segments then carry no compression (0: the paper's model, slack fibers buckle)")
+      "carried by the bones; slack segments then carry no compression (0: the paper's model, slack fibers buckle)")    \
+    X(workBudget, Real, 5e6, 1e4, 1e10, CLOSED, "1", FIXED,                                                            \
+      "Most work one initialization or step may take, in particle evaluations (about 0.5 us each); a call that "       \
+      "would take more is refused")
 
 #endif

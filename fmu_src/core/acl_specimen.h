@@ -25,6 +25,9 @@
  * or too short, outside these bounds, so it is refused. */
 #define ACL_MIN_FIBER_LENGTH 1e-4
 #define ACL_MAX_FIBER_LENGTH 1.0
+/* m: the farthest a specimen's pose may put the tibia from the femur frame's
+ * origin (a knee is a tenth of that) */
+#define ACL_MAX_POSE_OFFSET  1.0
 
 typedef struct {
     char name[ACL_NAME_LEN];

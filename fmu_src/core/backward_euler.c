@@ -65,7 +65,7 @@ int acl_backward_euler_path(AclModel *m, const double target[12], double h, char
         }
         m->state.st.rejected++;
         ds *= 0.5;
-        if (ds < dsMax / (1 << MAX_BISECTIONS)) return 1;
+        if (m->budget.spent || ds < dsMax / (1 << MAX_BISECTIONS)) return 1;
         acl_log(m, ACL_LOG_DEBUG, "backward Euler: halving the internal step to %g s (%s)", ds * h, err);
     }
     return 0;

@@ -207,6 +207,7 @@ double acl_objective(AclModel *m, const AclImplicitStep *step, const double *x, 
 {
     const int M = m->lig.M;
     double total = 0.0;
+    m->budget.work += (double)(f1 - f0) * M;
     if (hess) *compressed = 0;
     for (int f = f0; f < f1; f++) {
         double *g = grad ? acl_particle(m, grad, f, 0) : NULL;

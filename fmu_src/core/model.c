@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "model_internal.h"
+#include "number_text.h"
 #include "pose.h"
 #include "spline.h"
 #include "vec3.h"
@@ -152,6 +153,12 @@ static int allocate(AclModel *m)
         {&o->fiberStrain, N},
         {&o->fiberStiffness, N},
         {&o->fiberShape, 3 * ACL_SHAPE_POINTS * N},
+        {&m->savedOut.fiberForce, N},
+        {&m->savedOut.fiberLength, N},
+        {&m->savedOut.fiberChord, N},
+        {&m->savedOut.fiberStrain, N},
+        {&m->savedOut.fiberStiffness, N},
+        {&m->savedOut.fiberShape, 3 * ACL_SHAPE_POINTS * N},
         {&m->jacobian, (size_t)ACL_JAC_ROWS(m->lig.N) * 12},
     };
     const size_t nArrays = sizeof arrays / sizeof arrays[0], nBands = 3 * N;
@@ -176,8 +183,24 @@ static int allocate(AclModel *m)
         bands[f].kd = ACL_BAND_KD;
         bands[f].ab = next + f * bandLen;
     }
-    o->nFibers = m->lig.N;
+    o->nFibers = m->savedOut.nFibers = m->lig.N;
     return 0;
+}
+
+/* Copies the outputs src into dst (both carved by allocate). */
+static void copy_outputs(const AclModel *m, AclOutputs *dst, const AclOutputs *src)
+{
+    const size_t N = (size_t)m->lig.N;
+    const AclOutputs own = *dst; /* dst's arrays */
+    *dst = *src;
+#define COPY(field, n) dst->field = memcpy(own.field, src->field, (n) * sizeof(double))
+    COPY(fiberForce, N);
+    COPY(fiberLength, N);
+    COPY(fiberChord, N);
+    COPY(fiberStrain, N);
+    COPY(fiberStiffness, N);
+    COPY(fiberShape, 3 * ACL_SHAPE_POINTS * N);
+#undef COPY
 }
 
 /* Segment stiffness = stiffnessScale EA / d0 (N/m): a fiber of M-1 equal
@@ -220,18 +243,19 @@ static int accept_pose(const AclModel *m, const double in[12], double out[12], c
         }
     memcpy(out, in, 12 * sizeof(double));
     double e = acl_pose_orthonormality_error(in);
+    AclNumberText t;
     if (e > ACL_ROTATION_EXACT) {
         if (e > ROTATION_REPAIR || acl_pose_nearest_rotation(in + 3, out + 3)) {
             snprintf(err, errLen,
-                     "tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %.3g (accepted: %g, "
+                     "tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %s (accepted: %g, "
                      "re-orthonormalized up to %g)",
-                     e, ACL_ROTATION_EXACT, ROTATION_REPAIR);
+                     acl_number_text(e, &t), ACL_ROTATION_EXACT, ROTATION_REPAIR);
             return 1;
         }
         acl_log(m, ACL_LOG_WARNING,
-                "tibia.R is not orthonormal (|R^T R - I|, |det R - 1| up to %.3g > %g): replaced by the nearest "
+                "tibia.R is not orthonormal (|R^T R - I|, |det R - 1| up to %s > %g): replaced by the nearest "
                 "rotation",
-                e, ACL_ROTATION_EXACT);
+                acl_number_text(e, &t), ACL_ROTATION_EXACT);
     }
     for (int f = 0; f < m->lig.N; f++) {
         double tib[3], rest = acl_rest_length(m, f);
@@ -239,9 +263,31 @@ static int accept_pose(const AclModel *m, const double in[12], double out[12], c
         double d = v3_dist(tib, acl_particle(m, m->state.x, f, 0));
         if (d > MAX_STRETCH * rest) {
             snprintf(err, errLen,
-                     "pose outside the ligament's range: fiber %d's insertions would be %.4g m apart, %.3g times "
+                     "pose outside the ligament's range: fiber %d's insertions would be %.4g m apart, %s times "
                      "its rest length %.4g m (at most %g)",
-                     f + 1, d, d / rest, rest, MAX_STRETCH);
+                     f + 1, d, acl_number_text(d / rest, &t), rest, MAX_STRETCH);
+            return 1;
+        }
+    }
+    return 0;
+}
+
+/* Nonzero (the reason in err) when the pose change from the current pose to
+ * `target` over h seconds would move a tibial insertion faster than
+ * ACL_MAX_INSERTION_SPEED. */
+static int insertion_too_fast(const AclModel *m, const double target[12], double h, char *err, size_t errLen)
+{
+    for (int f = 0; f < m->lig.N; f++) {
+        double from[3], to[3];
+        acl_pose_apply(m->state.pose, m->lig.tibiaLocal + 3 * f, from);
+        acl_pose_apply(target, m->lig.tibiaLocal + 3 * f, to);
+        double speed = v3_dist(from, to) / h;
+        if (speed > ACL_MAX_INSERTION_SPEED) {
+            AclNumberText t;
+            snprintf(err, errLen,
+                     "the pose change would move fiber %d's tibial insertion %.4g m in %.4g s, at %s m/s (at most "
+                     "%g m/s): a pose jump, or a communication step far too short for it",
+                     f + 1, v3_dist(from, to), h, acl_number_text(speed, &t), ACL_MAX_INSERTION_SPEED);
             return 1;
         }
     }
@@ -372,6 +418,7 @@ AclModel *acl_model_create(const AclSpecimen *s, const AclParams *p, const doubl
      * digitized shape) to the initial pose. */
     char why[256];
     double start[12];
+    acl_budget_start(m);
     if (accept_pose(m, pose, start, why, sizeof why)) {
         snprintf(err, errLen, "initial tibia pose refused: %s", why);
         acl_model_free(m);
@@ -384,6 +431,11 @@ AclModel *acl_model_create(const AclSpecimen *s, const AclParams *p, const doubl
     }
     m->state.history = 0; /* relaxing from the digitized shape is no path to extrapolate */
     acl_compute_outputs(m);
+    if (acl_outputs_implausible(m, why, sizeof why)) {
+        snprintf(err, errLen, "no plausible equilibrium at the initial pose: %s", why);
+        acl_model_free(m);
+        return NULL;
+    }
     return m;
 }
 
@@ -402,8 +454,11 @@ int acl_model_step(AclModel *m, const double pose[12], double h, char *err, size
                  dynamic ? "the dynamic solvers need h > 0" : "needs h >= 0");
         return 1;
     }
+    if (dynamic && insertion_too_fast(m, target, h, err, errLen)) return 1;
     acl_state_copy(m, &m->saved, &m->state);
+    copy_outputs(m, &m->savedOut, &m->out);
     memset(&m->state.st, 0, sizeof m->state.st);
+    acl_budget_start(m);
     int fail;
     switch (m->lig.p.solver) {
     case ACL_SOLVER_QUASISTATIC: fail = acl_static_path(m, target, err, errLen); break;
@@ -411,12 +466,17 @@ int acl_model_step(AclModel *m, const double pose[12], double h, char *err, size
     case ACL_SOLVER_EXPLICIT: fail = acl_explicit_path(m, target, h, err, errLen); break;
     default: fail = acl_backward_euler_path(m, target, h, err, errLen); break;
     }
+    if (!fail) {
+        acl_compute_outputs(m);
+        fail = acl_outputs_implausible(m, err, errLen);
+    }
     if (fail) {
         acl_state_copy(m, &m->state, &m->saved);
+        copy_outputs(m, &m->out, &m->savedOut);
+        acl_place_matrix(m, m->state.pose); /* a trial's ground substance is placed */
         acl_log(m, ACL_LOG_WARNING, "step refused, state kept: %s", err);
         return 1;
     }
-    acl_compute_outputs(m);
     return 0;
 }
 

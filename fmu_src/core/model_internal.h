@@ -30,6 +30,7 @@
 #define ACL_MODEL_INTERNAL_H
 
 #include <stddef.h>
+#include <time.h>
 
 #include "acl_model.h"
 #include "band.h"
@@ -128,12 +129,23 @@ typedef struct {
     AclBand *hess, *compression, *factor;
 } AclWork;
 
+/* The work of the current call (acl_model_create, acl_model_step), which
+ * step_control.c bounds: particle evaluations (acl_objective, acl_factorize)
+ * and the CPU time since the call began. */
+typedef struct {
+    double work;      /* particle evaluations */
+    double nextClock; /* work at which to read the CPU time next */
+    clock_t cpuStart; /* clock() at the call's start */
+    int spent;        /* the budget ran out: the call fails without retrying */
+} AclBudget;
 struct AclModel {
     AclLigament lig;
     AclState state;
     AclState saved; /* acl_model_step: the state before the step, restored if it fails */
     AclWork work;
+    AclBudget budget;
     AclOutputs out;
+    AclOutputs savedOut; /* acl_model_step: the outputs before the step, restored if it fails */
     AclLogger log;
     double *jacobian;  /* acl_model_pose_jacobian at the current state, when jacobianValid */
     int jacobianValid; /* a master asks for it once per output and input direction */
@@ -211,7 +223,9 @@ double acl_max_internal_steps(const AclModel *m);
 double acl_step_to_take(double t, double h, double H, int *last);
 int acl_give_up(const char *solver, double t, double h, double next, int rejects, const char *why, char *err,
                 size_t errLen);
-int acl_too_many_steps(const AclModel *m, const char *solver, double t, double h, char *err, size_t errLen);
+int acl_too_many_steps(AclModel *m, const char *solver, double t, double h, char *err, size_t errLen);
+void acl_budget_start(AclModel *m);
+int acl_over_budget(AclModel *m, char *err, size_t errLen);
 
 /* outputs.c */
 /* The connector force on particle j of fiber f at positions x (3NM) and,
@@ -223,6 +237,7 @@ void acl_particle_force(const AclModel *m, int f, int j, const double *x, const 
 void acl_fiber_loads(const AclModel *m, int f, const double *x, const double *v, const double pose[12],
                      double tibiaF[3], double tibiaM[3], double femurF[3]);
 void acl_compute_outputs(AclModel *m);
+int acl_outputs_implausible(const AclModel *m, char *err, size_t errLen);
 double acl_kinetic_energy(const AclModel *m, const double *v);
 
 /* model_state.c */

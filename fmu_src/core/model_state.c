@@ -1,6 +1,6 @@
 /* The model state: save and restore (acl_model.h; the byte codec is state.h)
  *
- * Model state, format version 3.  Little-endian, written field by field
+ * Model state, format version ACL_MODEL_STATE_VERSION.  Little-endian, written field by field
  * (never a struct), no padding, no pointers:
  *
  *   u32  tag 0x4D4C4341 (the bytes "ACLM")
@@ -51,13 +51,14 @@
 #include <string.h>
 
 #include "model_internal.h"
+#include "number_text.h"
 #include "params.h"
 #include "pose.h"
 #include "state.h"
 #include "vec3.h"
 
 #define ACL_MODEL_STATE_TAG     UINT32_C(0x4D4C4341)
-#define ACL_MODEL_STATE_VERSION 4u
+#define ACL_MODEL_STATE_VERSION 5u
 
 /* The content of a restored state (see above).  A valid solve never comes
  * near RESTORE_STRETCH: a pose is refused beyond 2 times a fiber's rest length
@@ -250,9 +251,11 @@ static int check_state(const unsigned char *buf, size_t size, StateHeader *h, ch
     h->dataPos = r.pos;
     if (read_fields(&r, &h->p, 3 * (size_t)h->N * (size_t)h->M, &scratch)) return 1;
     double e = acl_pose_orthonormality_error(scratch.pose);
-    if (!(e <= ACL_ROTATION_EXACT))
-        return acl_sr_fail(&r, "the pose's tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %.3g (at most %g)",
-                           e, ACL_ROTATION_EXACT);
+    if (!(e <= ACL_ROTATION_EXACT)) {
+        AclNumberText t;
+        return acl_sr_fail(&r, "the pose's tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %s (at most %g)",
+                           acl_number_text(e, &t), ACL_ROTATION_EXACT);
+    }
     return 0;
 }
 
@@ -301,8 +304,9 @@ static int check_content(const AclModel *m, const AclState *s, char *err, size_t
     /* every quasistatic solve converged within the tolerance (a dynamic one
      * may have accepted its rounding floor, which the state cannot tell) */
     if (m->lig.p.solver == ACL_SOLVER_QUASISTATIC && !(s->st.residual <= m->lig.p.tolerance)) {
-        snprintf(err, errLen, "the residual of the last step %.3g N exceeds the tolerance %.3g N", s->st.residual,
-                 m->lig.p.tolerance);
+        AclNumberText r, t;
+        snprintf(err, errLen, "the residual of the last step %s N exceeds the tolerance %s N",
+                 acl_number_text(s->st.residual, &r), acl_number_text(m->lig.p.tolerance, &t));
         return 1;
     }
     if (check_shape(m, s->x, "the particle positions", err, errLen)) return 1;

@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "model_internal.h"
+#include "number_text.h"
 #include "vec3.h"
 
 #define MAX_SHIFT_TRIES  16   /* Levenberg-Marquardt shift escalations per iteration */
@@ -39,6 +40,7 @@ int acl_factorize(AclModel *m, int f, double shift, int absCompression, int *neg
     size_t len = (size_t)hess->n * (size_t)(hess->kd + 1);
     double scale = acl_band_max_block_trace(hess), pivot = 0.0;
     int row;
+    m->budget.work += m->lig.M;
     if (!(scale > 0.0) || !isfinite(scale)) scale = 1.0;
     memcpy(factor->ab, hess->ab, len * sizeof(double));
     if (absCompression)
@@ -253,6 +255,7 @@ int acl_minimize(AclModel *m, const AclImplicitStep *step, int f0, int f1, char 
     int kicks = 0;
     for (int it = 0; it < m->lig.p.maxIterations; it++) {
         int compressed = 0;
+        if (acl_over_budget(m, err, errLen)) return 1;
         /* the gradient first: at a converged point the matrices are not needed */
         double phi = acl_objective(m, step, m->state.x, f0, f1, m->work.grad, 0, NULL);
         res = acl_residual(m, m->work.grad, f0, f1);
@@ -285,7 +288,8 @@ int acl_minimize(AclModel *m, const AclImplicitStep *step, int f0, int f1, char 
         m->state.st.residual = fmax(m->state.st.residual, res);
         return 0;
     }
-    snprintf(err, errLen, "Newton did not converge in %d iterations (residual %.3g N > tolerance %.3g N)",
-             m->lig.p.maxIterations, res, tolerance);
+    AclNumberText r, t;
+    snprintf(err, errLen, "Newton did not converge in %d iterations (residual %s N > tolerance %s N)",
+             m->lig.p.maxIterations, acl_number_text(res, &r), acl_number_text(tolerance, &t));
     return 1;
 }

@@ -1,5 +1,7 @@
 /* The outputs of a state (AclOutputs): fiber tensions, lengths and strains,
  * the load on the tibia and the femur, energies, geometry, statistics. */
+#include <math.h>
+#include <stdio.h>
 #include <string.h>
 
 #include "geometry.h"
@@ -121,7 +123,7 @@ void acl_compute_outputs(AclModel *m)
     memset(o->tibiaF, 0, sizeof o->tibiaF);
     memset(o->tibiaM, 0, sizeof o->tibiaM);
     memset(o->femurF, 0, sizeof o->femurF);
-    acl_place_matrix(m, m->state.pose); /* the anchors of this state (a refused step leaves a trial's) */
+    acl_place_matrix(m, m->state.pose); /* the anchors of this state (a restored state's, say) */
     o->energy = acl_objective(m, NULL, m->state.x, 0, N, NULL, 0, NULL);
     for (int f = 0; f < N; f++) {
         const double *x = acl_particle(m, m->state.x, f, 0);
@@ -148,4 +150,49 @@ void acl_compute_outputs(AclModel *m)
     o->steps = m->state.st.steps;
     o->rejectedSteps = m->state.st.rejected;
     o->errorEstimate = m->state.st.error;
+}
+
+/* The first output of m->out that is not finite or whose force exceeds
+ * ACL_MAX_FORCE: nonzero, naming it in err.  No state of a human ligament
+ * comes near (the ACL fails at ~2.2 kN), so such a state is a failed solve
+ * (a step far too long for its pose change, or parameters far outside a
+ * ligament's) that no step may report as OK. */
+int acl_outputs_implausible(const AclModel *m, char *err, size_t errLen)
+{
+    const AclOutputs *o = &m->out;
+    const int N = m->lig.N;
+    const struct {
+        const char *name;
+        const double *v;
+        size_t n;
+        double bound; /* of |v| */
+        const char *beyond;
+    } outs[] = {
+        {"fiber.force", o->fiberForce, (size_t)N, ACL_MAX_FORCE, ACL_MAX_FORCE_TEXT " N"},
+        {"tibia.F", o->tibiaF, 3, ACL_MAX_FORCE, ACL_MAX_FORCE_TEXT " N"},
+        {"femur.F", o->femurF, 3, ACL_MAX_FORCE, ACL_MAX_FORCE_TEXT " N"},
+        {"tibia.M", o->tibiaM, 3, ACL_MAX_MOMENT, ACL_MAX_MOMENT_TEXT " N m"},
+        {"fiber.length", o->fiberLength, (size_t)N, INFINITY, ""},
+        {"fiber.chord", o->fiberChord, (size_t)N, INFINITY, ""},
+        {"fiber.strain", o->fiberStrain, (size_t)N, INFINITY, ""},
+        {"fiber.shape", o->fiberShape, 3 * (size_t)N * ACL_SHAPE_POINTS, INFINITY, ""},
+        {"ligament.area", o->area, 3, INFINITY, ""},
+        {"ligament.volume", &o->volume, 1, INFINITY, ""},
+        {"ligament.energy", &o->energy, 1, INFINITY, ""},
+        {"ligament.kineticEnergy", &o->kineticEnergy, 1, INFINITY, ""},
+        {"solver.residual", &o->residual, 1, INFINITY, ""},
+        {"solver.errorEstimate", &o->errorEstimate, 1, INFINITY, ""},
+    };
+    for (size_t i = 0; i < sizeof outs / sizeof outs[0]; i++)
+        for (size_t k = 0; k < outs[i].n; k++) {
+            double v = outs[i].v[k];
+            if (isfinite(v) && fabs(v) <= outs[i].bound) continue;
+            if (isfinite(v))
+                snprintf(err, errLen, "%s[%zu] would be %.17g, beyond its plausibility bound of %s", outs[i].name,
+                         k + 1, v, outs[i].beyond);
+            else
+                snprintf(err, errLen, "%s[%zu] would be %g", outs[i].name, k + 1, v);
+            return 1;
+        }
+    return 0;
 }

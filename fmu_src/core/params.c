@@ -6,6 +6,7 @@
 #include <stdio.h>
 #include <string.h>
 
+#include "number_text.h"
 #define IS_REAL_Integer     0
 #define IS_REAL_Boolean     0
 #define IS_REAL_AclSolver   0
@@ -57,10 +58,12 @@ int acl_params_check(const AclParams *p, char *err, size_t n)
         const ParamInfo *q = &PARAMS[i];
         double v = get(p, q);
         if (in_range(q, v)) continue;
-        char range[64];
+        char range[80];
+        AclNumberText t;
         acl_param_range(i, range, sizeof range);
         if (q->isReal)
-            snprintf(err, n, "parameter %s = %g is outside the accepted range %s", q->name, v, range);
+            snprintf(err, n, "parameter %s = %s is outside the accepted range %s", q->name, acl_number_text(v, &t),
+                     range);
         else
             snprintf(err, n, "parameter %s = %d is outside the accepted range %s", q->name, (int)v, range);
         return 1;
@@ -84,9 +87,10 @@ void acl_param_range(int index, char *buf, size_t len)
     if (len) buf[0] = '\0';
     if (index < 0 || index >= N_PARAMS) return;
     const ParamInfo *q = &PARAMS[index];
+    AclNumberText lo, hi;
     if (q->isReal)
-        snprintf(buf, len, "%s%g, %g%s", q->bounds == CLOSED ? "[" : "(", q->min, q->max,
-                 q->bounds == OPEN ? ")" : "]");
+        snprintf(buf, len, "%s%s, %s%s", q->bounds == CLOSED ? "[" : "(", acl_number_text(q->min, &lo),
+                 acl_number_text(q->max, &hi), q->bounds == OPEN ? ")" : "]");
     else
         snprintf(buf, len, "[%d, %d]", (int)q->min, (int)q->max);
 }

@@ -201,7 +201,7 @@ int acl_static_path(AclModel *m, const double target[12], char *err, size_t errL
         memcpy(m->state.x, m->work.x0, n * sizeof(double));
         m->state.st.rejected++;
         ds *= 0.5;
-        if (ds < 1.0 / (1 << MAX_BISECTIONS)) return 1;
+        if (m->budget.spent || ds < 1.0 / (1 << MAX_BISECTIONS)) return 1;
         acl_log(m, ACL_LOG_DEBUG, "quasistatic: halving the pose increment to %g (%s)", ds, err);
     }
     return 0;

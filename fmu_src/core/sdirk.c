@@ -7,6 +7,7 @@
 #include <string.h>
 
 #include "model_internal.h"
+#include "number_text.h"
 #include "pose.h"
 #include "vec3.h"
 
@@ -138,11 +139,16 @@ int acl_sdirk_path(AclModel *m, const double target[12], double h, char *err, si
         memcpy(m->state.v, m->work.vn, n * sizeof(double));
         m->state.st.rejected++;
         rejects++;
+        if (m->budget.spent) {
+            snprintf(err, errLen, "implicit solver: %s", why);
+            return 1;
+        }
         if (fail)
             H = 0.5 * dt;
         else {
             H = dt * fmax(0.2, 0.9 / sqrt(e));
-            snprintf(why, sizeof why, "error estimate %.3g > 1", e);
+            AclNumberText t;
+            snprintf(why, sizeof why, "error estimate %s > 1", acl_number_text(e, &t));
         }
         if (acl_give_up("implicit", t, h, H, rejects, why, err, errLen)) return 1;
         acl_log(m, ACL_LOG_DEBUG, "implicit: step of %g s at %g s rejected (%s), retrying with %g s", dt, t, why, H);

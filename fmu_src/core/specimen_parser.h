@@ -47,7 +47,7 @@ typedef struct {
     int state;
     int seenName, seenUnits, seenPose, seenSensor;
     double scale; /* 1 (m) or 0.001 (mm) */
-    unsigned long unitsLine;
+    unsigned long unitsLine, poseLine, sensorLine;
     double pose[12], sensor[12];
 
     const char *trajName[ACL_MAX_TRAJECTORIES];
@@ -98,8 +98,12 @@ int specimen_check_rotation(Parser *P, const double R[9]);
 /* Point k (k >= 1) of fiber f is not within 1e-9 m of point k - 1; adds
  * their distance to the fiber's length. */
 int specimen_check_point(Parser *P, const AclFiberData *f, int k);
-/* The complete fiber's polyline length is plausible (acl_specimen.h). */
+/* The complete fiber's polyline length is plausible (acl_specimen.h), and
+ * its shape a ligament fiber's: no closed loop, no fold. */
 int specimen_check_fiber_length(Parser *P, const AclFiberData *f);
+/* The translation of a pose read on `line` as `keyword` (in the file's
+ * units) is within ACL_MAX_POSE_OFFSET of the femur frame's origin. */
+int specimen_check_pose_offset(Parser *P, const double pose[12], unsigned long line, const char *keyword);
 /* At the end of the text: the file was complete. */
 int specimen_check_end(Parser *P);
 

@@ -60,13 +60,14 @@ static int units_line(Parser *P)
     return 0;
 }
 
-/* 'KEYWORD x y z R11 ... R33' into pose[12], once (*seen). */
-static int pose_line(Parser *P, int *seen, double pose[12])
+/* 'KEYWORD x y z R11 ... R33' into pose[12], once (*seen), on *line. */
+static int pose_line(Parser *P, int *seen, unsigned long *line, double pose[12])
 {
     static const char *const what[12] = {"x", "y", "z", "R11", "R12", "R13", "R21", "R22", "R23", "R31", "R32", "R33"};
     int i;
     if (*seen) return specimen_fail(P, P->line, "duplicated keyword '%s'", specimen_shown(P, 0));
     *seen = 1;
+    *line = P->line;
     if (specimen_expect_tokens(P, 13, "x y z R11 R12 R13 R21 R22 R23 R31 R32 R33")) return 1;
     for (i = 0; i < 12; i++)
         if (specimen_number(P, i + 1, what[i], &pose[i])) return 1;
@@ -126,6 +127,9 @@ static int fibers_line(Parser *P)
     if (!P->seenName) return specimen_fail(P, P->line, "missing 'name' before 'fibers'");
     if (!P->seenUnits) return specimen_fail(P, P->line, "missing 'units' before 'fibers'");
     if (specimen_count(P, 1, "fibers", 1, ACL_MAX_FIBERS, &n)) return 1;
+    /* the units are known now */
+    if (P->seenPose && specimen_check_pose_offset(P, P->pose, P->poseLine, "acquisition_pose")) return 1;
+    if (P->seenSensor && specimen_check_pose_offset(P, P->sensor, P->sensorLine, "sensor_reference")) return 1;
     P->spec.fibers = (AclFiberData *)calloc((size_t)n, sizeof(AclFiberData));
     if (P->spec.fibers == NULL) return specimen_fail(P, P->line, "out of memory");
     P->nDeclared = (int)n;
@@ -139,8 +143,8 @@ static int header_line(Parser *P)
 {
     if (specimen_token_is(P, 0, "name")) return name_line(P);
     if (specimen_token_is(P, 0, "units")) return units_line(P);
-    if (specimen_token_is(P, 0, "acquisition_pose")) return pose_line(P, &P->seenPose, P->pose);
-    if (specimen_token_is(P, 0, "sensor_reference")) return pose_line(P, &P->seenSensor, P->sensor);
+    if (specimen_token_is(P, 0, "acquisition_pose")) return pose_line(P, &P->seenPose, &P->poseLine, P->pose);
+    if (specimen_token_is(P, 0, "sensor_reference")) return pose_line(P, &P->seenSensor, &P->sensorLine, P->sensor);
     if (specimen_token_is(P, 0, "parameter")) return parameter_line(P);
     if (specimen_token_is(P, 0, "trajectory")) return trajectory_line(P);
     if (specimen_token_is(P, 0, "fibers")) return fibers_line(P);

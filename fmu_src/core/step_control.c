@@ -1,10 +1,12 @@
-/* The bounds the dynamic solvers share: a communication step costs a
- * bounded number of internal steps, and an adaptive solver gives up rather
- * than shrink its step forever. */
+/* The bounds of a call: every initialization and step stays within a work
+ * budget and a CPU-time guard; a communication step of a dynamic solver
+ * costs a bounded number of internal steps, and an adaptive solver gives up
+ * rather than shrink its step forever. */
 #include <math.h>
 #include <stdio.h>
 
 #include "model_internal.h"
+#include "number_text.h"
 
 /* Internal steps (accepted or rejected) times particles per communication
  * step.  A communication step that needs more is refused with Discard, so
@@ -13,6 +15,51 @@
 #define MAX_PARTICLE_STEPS 2.4e7
 #define MAX_REJECTS        60    /* rejections in a row before giving up */
 #define MIN_STEP_RATIO     1e-12 /* smallest internal step / communication step */
+/* The CPU-time guard of a call, the last line should an evaluation cost
+ * far more than measured: the larger of CPU_GUARD_S and CPU_PER_WORK s per
+ * particle evaluation of the work budget (three times the slowest measured:
+ * buildscripts/work_rate.py, docs/fmi-interface.md).  Process CPU time (clock(): in a host stepping
+ * several instances in threads, theirs too, so it trips sooner, never later). */
+#define CPU_GUARD_S        5.0
+#define CPU_PER_WORK       1.4e-6
+#define CLOCK_EVERY        2e4 /* particle evaluations (~10 ms) between readings of the CPU time */
+
+static double cpu_guard(const AclModel *m) { return fmax(CPU_GUARD_S, CPU_PER_WORK * m->lig.p.workBudget); }
+
+void acl_budget_start(AclModel *m)
+{
+    m->budget.work = m->budget.nextClock = 0.0;
+    m->budget.cpuStart = clock();
+    m->budget.spent = 0;
+}
+
+/* Nonzero (with the message in err) when the current call has used up its
+ * work budget (workBudget particle evaluations: acl_objective,
+ * acl_factorize) or its CPU time; the call then fails without retrying. */
+int acl_over_budget(AclModel *m, char *err, size_t errLen)
+{
+    double cpu = 0.0;
+    if (m->budget.work >= m->budget.nextClock) { /* clock() is a system call: read it every CLOCK_EVERY */
+        clock_t now = clock();
+        if (m->budget.cpuStart != (clock_t)-1 && now != (clock_t)-1)
+            cpu = (double)(now - m->budget.cpuStart) / CLOCKS_PER_SEC;
+        m->budget.nextClock = m->budget.work + CLOCK_EVERY;
+    }
+    AclNumberText budget;
+    if (m->budget.work > m->lig.p.workBudget)
+        snprintf(err, errLen,
+                 "work budget of the call used up: %.0f particle evaluations, more than workBudget = %s (a "
+                 "shorter communication step, fewer particles or a looser tolerance needs less)",
+                 m->budget.work, acl_number_text(m->lig.p.workBudget, &budget));
+    else if (cpu > cpu_guard(m))
+        snprintf(err, errLen,
+                 "CPU-time guard of the call: %.3f s of CPU, more than %.3f s, after %.0f particle evaluations", cpu,
+                 cpu_guard(m), m->budget.work);
+    else
+        return 0;
+    m->budget.spent = 1;
+    return 1;
+}
 
 /* Internal steps of a dynamic solver per communication step (MAX_PARTICLE_STEPS). */
 double acl_max_internal_steps(const AclModel *m)
@@ -49,9 +96,10 @@ int acl_give_up(const char *solver, double t, double h, double next, int rejects
 }
 
 /* Nonzero (with the message in err) when a dynamic solver has taken
- * max_internal_steps in one communication step. */
-int acl_too_many_steps(const AclModel *m, const char *solver, double t, double h, char *err, size_t errLen)
+ * max_internal_steps in one communication step, or the call is over budget. */
+int acl_too_many_steps(AclModel *m, const char *solver, double t, double h, char *err, size_t errLen)
 {
+    if (acl_over_budget(m, err, errLen)) return 1;
     if (m->state.st.steps + m->state.st.rejected < acl_max_internal_steps(m)) return 0;
     snprintf(err, errLen,
              "%s solver: %.0f internal steps (the most for %d x %d particles) reached %.6g s into the "

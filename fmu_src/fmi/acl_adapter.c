@@ -534,9 +534,9 @@ static int jacobian_row(FmuElement el)
     return -1;
 }
 
-FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, const FmuElement unknowns[], size_t nUnknowns,
-                                           const FmuElement knowns[], size_t nKnowns, const double seed[],
-                                           double sensitivity[])
+FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, int build, const FmuElement unknowns[],
+                                           size_t nUnknowns, const FmuElement knowns[], size_t nKnowns,
+                                           const double seed[], double sensitivity[])
 {
     double du[12] = {0}, *J;
     size_t i;
@@ -558,13 +558,17 @@ FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, const Fm
                     fn, unknowns[i].v->name);
             return FMU_ERROR;
         }
+    const int built = build && (!m->model || m->dirty);
+    if (fmu_model_update(m, fn, build) != FMU_OK) return FMU_ERROR;
     if (!(J = malloc((size_t)ACL_JAC_ROWS(ACL_N_FIBERS) * 12 * sizeof(double)))) {
         fmu_log(m->in, FMU_ERROR, "%s: out of memory", fn);
+        if (built) free_model(m);
         return FMU_ERROR;
     }
     if (acl_model_pose_jacobian(m->model, J, err, sizeof err)) {
         fmu_log(m->in, FMU_ERROR, "%s: %s", fn, err);
         free(J);
+        if (built) free_model(m); /* built for this call only: as it was */
         return FMU_ERROR;
     }
     for (i = 0; i < nUnknowns; i++) {

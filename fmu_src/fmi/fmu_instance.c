@@ -6,6 +6,7 @@
 #include <string.h>
 
 #include "fmu_internal.h"
+#include "number_text.h"
 
 /* ------------------------------------------------------------------------ */
 /* Which call is allowed in which state                                      */
@@ -127,7 +128,9 @@ FmuStatus fmu_enter_initialization(FmuInstance *in, int startTimeGiven, double s
         return FMU_ERROR;
     }
     if (fabs(in->startTime) > FMU_MAX_TIME) {
-        fmu_log(in, FMU_ERROR, "%s: the start time %g is beyond +-%g s", fn, in->startTime, FMU_MAX_TIME);
+        AclNumberText t;
+        fmu_log(in, FMU_ERROR, "%s: the start time %s is beyond +-%g s", fn, acl_number_text(in->startTime, &t),
+                FMU_MAX_TIME);
         return FMU_ERROR;
     }
     in->time = in->startTime;
@@ -139,9 +142,10 @@ FmuStatus fmu_exit_initialization(FmuInstance *in)
 {
     const char *fn = FN(in, "ExitInitializationMode");
     if (fmu_illegal_call(in, FMU_CALL_EXIT_INIT, fn)) return FMU_ERROR;
+    in->warned = 0;
     if (fmu_model_update(in->model, fn, 1) != FMU_OK) return FMU_ERROR;
     in->state = ST_STEP;
-    return FMU_OK;
+    return fmu_call_status(in);
 }
 
 FmuStatus fmu_do_step(FmuInstance *in, double t, double h)
@@ -161,10 +165,13 @@ FmuStatus fmu_do_step(FmuInstance *in, double t, double h)
         return FMU_ERROR;
     }
     if (!(t + h <= FMU_MAX_TIME)) {
-        fmu_log(in, FMU_ERROR, "%s: the step would end at t = %g, beyond %g s", fn, t + h, FMU_MAX_TIME);
+        AclNumberText end;
+        fmu_log(in, FMU_ERROR, "%s: the step would end at t = %s, beyond %g s", fn, acl_number_text(t + h, &end),
+                FMU_MAX_TIME);
         return FMU_ERROR;
     }
     err[0] = '\0';
+    in->warned = 0;
     if (fmu_model_step(in->model, t, h, err, sizeof err) != 0) {
         /* The model's state is as before the call.  FMI 2 enters stepFailed
          * (a master rolls back with fmi2SetFMUstate); FMI 3 has no such
@@ -178,7 +185,7 @@ FmuStatus fmu_do_step(FmuInstance *in, double t, double h)
         return FMU_DISCARD;
     }
     in->time = t + h;
-    return FMU_OK;
+    return fmu_call_status(in);
 }
 
 FmuStatus fmu_terminate(FmuInstance *in)

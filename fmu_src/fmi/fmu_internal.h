@@ -46,6 +46,7 @@ struct FmuInstance {
     char *resourceDir; /* native, no trailing separator; NULL if none given */
     FmuLogger logger;  /* logger.fn == NULL: no logger */
     unsigned logMask;
+    int warned; /* a warning was logged since the call began (fmu_call_status) */
     unsigned state;
     double startTime;
     double time;
@@ -54,6 +55,10 @@ struct FmuInstance {
 
 /* The FMI function name for messages, e.g. FN(in, fn) -> "fmi2DoStep". */
 #define FN(in, name) ((in) && (in)->version == FMU_FMI3 ? "fmi3" name : "fmi2" name)
+
+/* What a call that succeeded returns: Warning if it logged a warning
+ * (logging on or off) since in->warned was last cleared, else OK. */
+FmuStatus fmu_call_status(FmuInstance *in);
 
 /* The name of state st (ST_*) for messages. */
 const char *fmu_state_name(unsigned st);

@@ -41,6 +41,7 @@ void fmu_log(FmuInstance *in, FmuStatus status, const char *fmt, ...)
     char buf[2048];
     va_list ap;
     unsigned bit = category_of(status);
+    if (in && status == FMU_WARNING) in->warned = 1;
     if (!in || !in->logger.fn || !(in->logMask & (bit | LOG_ALL))) return;
     va_start(ap, fmt);
     vsnprintf(buf, sizeof buf, fmt, ap);
@@ -49,6 +50,13 @@ void fmu_log(FmuInstance *in, FmuStatus status, const char *fmt, ...)
 }
 
 void fmu_log_debug(FmuInstance *in, const char *text) { emit(in, FMU_OK, LOG_ALL, text); }
+
+FmuStatus fmu_call_status(FmuInstance *in)
+{
+    FmuStatus st = in->warned ? FMU_WARNING : FMU_OK;
+    in->warned = 0;
+    return st;
+}
 
 FmuStatus fmu_unsupported(FmuInstance *in, const char *fn)
 {

@@ -110,9 +110,12 @@ int fmu_model_state_check(const unsigned char *bytes, size_t size, int *hasModel
 FmuStatus fmu_model_state_apply(FmuModel *m, const char *fn, const unsigned char *bytes, size_t size);
 
 /* sensitivity[i] = sum_j d unknowns[i] / d knowns[j] seed[j] (the FMI layer
- * checked the references and counts).  Only if providesDerivatives. */
-FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, const FmuElement unknowns[], size_t nUnknowns,
-                                           const FmuElement knowns[], size_t nKnowns, const double seed[],
-                                           double sensitivity[]);
+ * checked the references, the counts and that the seeds are finite), with
+ * the outputs brought up to date first as by fmu_model_update(m, fn, build).
+ * A refused call leaves m as it was (no model built for it).  Only if
+ * providesDerivatives. */
+FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, int build, const FmuElement unknowns[],
+                                           size_t nUnknowns, const FmuElement knowns[], size_t nKnowns,
+                                           const double seed[], double sensitivity[]);
 
 #endif

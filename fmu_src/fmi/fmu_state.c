@@ -157,7 +157,7 @@ static int decode_state(const unsigned char *bytes, size_t size, DecodedState *d
     acl_sr_f64(&r, &check, "the double check value");
     if (check != 1.5)
         return acl_sr_fail(&r,
-                           "the double check value reads %g, not 1.5: doubles are laid out "
+                           "the double check value reads %.17g, not 1.5: doubles are laid out "
                            "differently on this platform, or the state is corrupt",
                            check);
     acl_sr_u64(&r, &total, "the total size");

@@ -1,6 +1,7 @@
 /* Get and set by value reference through the model's generated variable
  * table, and directional derivatives (fmu_instance.h). */
 #include <limits.h>
+#include <math.h>
 #include <stdbool.h>
 #include <stdint.h>
 #include <stdio.h>
@@ -8,6 +9,7 @@
 #include <string.h>
 
 #include "fmu_internal.h"
+#include "number_text.h"
 
 /* Parameters are fixed: settable only until the end of initialization. */
 #define ST_SET_PARAMETER (ST_INSTANTIATED | ST_INIT)
@@ -183,30 +185,17 @@ static int buffer_value(FmuInstance *in, const char *fn, const FmuVariable *v, F
     return 0;
 }
 
-/* x as %g, with more digits where %g would not read back as x: two
- * different values never print the same. */
-static void format_exact(double x, char *buf, size_t len)
-{
-    int p;
-    for (p = 6; p < 17; p++) {
-        snprintf(buf, len, "%.*g", p, x);
-        if (strtod(buf, NULL) == x) return;
-    }
-    snprintf(buf, len, "%.17g", x);
-}
-
 int fmu_range_check(const FmuVariable *v, size_t e, double x, char *msg, size_t len)
 {
-    char index[32] = "", value[32], lo[32], hi[32];
+    char index[32] = "";
+    AclNumberText value, lo, hi;
     if (!v->ranged || (x >= v->min && x <= v->max)) return 0; /* NaN fails the comparisons */
     if (v->cols > 0)
         snprintf(index, sizeof index, "[%zu,%zu]", e / (size_t)v->cols + 1, e % (size_t)v->cols + 1);
     else if (v->n > 1)
         snprintf(index, sizeof index, "[%zu]", e + 1);
-    format_exact(x, value, sizeof value);
-    format_exact(v->min, lo, sizeof lo);
-    format_exact(v->max, hi, sizeof hi);
-    snprintf(msg, len, "value %s for '%s%s' is outside its accepted range [%s, %s]", value, v->name, index, lo, hi);
+    snprintf(msg, len, "value %s for '%s%s' is outside its accepted range [%s, %s]", acl_number_text(x, &value),
+             v->name, index, acl_number_text(v->min, &lo), acl_number_text(v->max, &hi));
     return 1;
 }
 
@@ -321,8 +310,13 @@ FmuStatus fmu_directional_derivative(FmuInstance *in, const char *fn, const unsi
                 fn, nSeed, nSensitivity, nk, nu);
         goto done;
     }
-    if (ensure_outputs(in, fn) != FMU_OK) goto done;
-    status = fmu_model_directional_derivative(in->model, fn, eu, nu, ek, nk, seed, sensitivity);
+    for (size_t i = 0; i < nk; i++)
+        if (!isfinite(seed[i])) {
+            fmu_log(in, FMU_ERROR, "%s: seed[%zu] (of '%s') is %g, not a finite number", fn, i + 1, ek[i].v->name,
+                    seed[i]);
+            goto done;
+        }
+    status = fmu_model_directional_derivative(in->model, fn, in->state == ST_INIT, eu, nu, ek, nk, seed, sensitivity);
 done:
     free(ek);
     free(eu);

@@ -300,10 +300,11 @@ FmuStatus fmu_model_state_apply(FmuModel *m, const char *fn, const unsigned char
     return FMU_OK;
 }
 
-FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, const FmuElement unknowns[], size_t nUnknowns,
-                                           const FmuElement knowns[], size_t nKnowns, const double seed[],
-                                           double sensitivity[])
+FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, int build, const FmuElement unknowns[],
+                                           size_t nUnknowns, const FmuElement knowns[], size_t nKnowns,
+                                           const double seed[], double sensitivity[])
 {
+    (void)build;
     (void)unknowns;
     (void)nUnknowns;
     (void)knowns;

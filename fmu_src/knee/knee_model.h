@@ -120,12 +120,14 @@
  * each element: |x| <= bound.  Reasons (an adult human knee):
  *  - flexion -0.5 .. 2.6 rad (-29 .. 149 deg): beyond hyperextension (a few
  *    degrees, pathologically ~20) and deep passive flexion (~150 deg);
- *  - load.F, acl.F 1e4 N: in vivo tibiofemoral loads reach 3-4 body weights
- *    in gait and up to ~8 in estimates for landing (< 6 kN at 75 kg); the
- *    ACL fails at ~2.2 kN (Woo et al. 1991); 10 kN is above both;
- *  - load.M, acl.M 1e3 N.m: peak knee moments are ~50-300 N.m (gait,
- *    jumping); a force of 1e4 N at 0.1 m, the size of the knee, is 1e3 N.m;
- *    the ACL FMU's moment about the tibia origin is ~20 N.m at 1.7 kN;
+ *  - load.F 1e4 N: in vivo tibiofemoral loads reach 3-4 body weights in
+ *    gait and up to ~8 in estimates for landing (< 6 kN at 75 kg);
+ *  - load.M 1e3 N.m: peak knee moments are ~50-300 N.m (gait, jumping); a
+ *    force of 1e4 N at 0.1 m, the size of the knee, is 1e3 N.m;
+ *  - acl.F 1e5 N, acl.M 1e4 N.m: the ACL FMU's own plausibility bounds
+ *    (ACL_MAX_FORCE, ACL_MAX_MOMENT: about 45 times the ACL's failure load
+ *    of ~2.2 kN, Woo et al. 1991), so that whatever it returns as OK is
+ *    accepted here; its moment about the tibia origin is ~20 N.m at 1.7 kN;
  *  - acl.K 1e7 (N/m, N, N.m/rad; one bound for the whole matrix, as FMI 3
  *    has one min and max per array): the ACL's structural stiffness is
  *    ~2.4e5 N/m (Woo et al. 1991); the ACL FMU's K was at most 3.0e5 N/m,
@@ -135,8 +137,8 @@
 #define KNEE_FLEXION_MAX 2.6
 #define KNEE_LOAD_F_MAX  1e4 /* N */
 #define KNEE_LOAD_M_MAX  1e3 /* N.m */
-#define KNEE_ACL_F_MAX   1e4 /* N */
-#define KNEE_ACL_M_MAX   1e3 /* N.m */
+#define KNEE_ACL_F_MAX   1e5 /* N */
+#define KNEE_ACL_M_MAX   1e4 /* N.m */
 #define KNEE_ACL_K_MAX   1e7 /* N/m, N, N.m/rad */
 
 #define KNEE_MAX_SUBSTEPS  10000000 /* per communication step: h / maxStep */

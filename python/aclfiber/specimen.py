@@ -55,11 +55,25 @@ MIN_POINT_DISTANCE = 1e-9  # m, between consecutive points of a fiber
 # fiber of 1 to 100 mm a thousand times too long or too short
 MIN_FIBER_LENGTH = 1e-4
 MAX_FIBER_LENGTH = 1.0
+MAX_POSE_OFFSET = 1.0  # m, of a pose's translation from the femur frame's origin
+# A ligament fiber's digitized polyline turns by at most 90 deg at a point
+# and is at most twice its chord (fmu_src/core/specimen_checks.c says why)
+MAX_LENGTH_CHORD = 2.0
 MAX_PARAMETERS = 256
 UNITS = {"mm": 1e-3, "m": 1.0}
 SPECIMEN_FILE = "specimen.txt"
 
 PathLike = str | Path
+
+
+def number_text(x: float) -> str:
+    """x as the FMU prints it in messages: %g's six significant digits, or
+    as many more as it takes to read back as x (fmu_src/core/number_text.c)."""
+    for digits in range(6, 17):
+        text = f"{x:.{digits}g}"
+        if float(text) == x:
+            return text
+    return f"{x:.17g}"
 
 
 class SpecimenError(ValueError):
@@ -190,6 +204,7 @@ class _Parser:
         self.units_line = 0
         self.scale = 1.0
         self.poses: dict[str, list[float]] = {}
+        self.pose_lines: dict[str, int] = {}
         self.parameters: dict[str, float] = {}
         self.trajectories: list[str] = []
         self.n_declared = 0
@@ -285,6 +300,7 @@ class _Parser:
             if key in self.poses:
                 raise self.fail(f"duplicated keyword '{key}'")
             self.poses[key] = self.pose(toks)
+            self.pose_lines[key] = self.line
         elif key == "parameter":
             self.expect(toks, 3, "NAME VALUE")
             if not _IDENTIFIER.match(toks[1]):
@@ -316,6 +332,7 @@ class _Parser:
             if self.units is None:
                 raise self.fail("missing 'units' before 'fibers'")
             self.n_declared = self.count(toks[1], "fibers", 1, MAX_FIBERS)
+            self.check_pose_offsets()
             self.state = "fibers"
         elif key == "fiber":
             raise self.fail("'fiber' before 'fibers'")
@@ -427,9 +444,66 @@ class _Parser:
                     f"('units {self.units}')?",
                     self.fiber_line,
                 )
+            self.check_shape()
             self.fibers[-1].points = np.array(self.points, dtype=float)
             self.points = []
             self.state = "fibers"
+
+    def check_pose_offsets(self) -> None:
+        """The poses' translations, in metres now that the units are known."""
+        for key in ("acquisition_pose", "sensor_reference"):
+            for k, w in enumerate("xyz"):
+                v = self.poses[key][k] * self.scale if key in self.poses else 0.0
+                if not abs(v) <= MAX_POSE_OFFSET:
+                    raise self.fail(
+                        f"{key}: its {w} = {number_text(v)} m is more than {MAX_POSE_OFFSET:g} m "
+                        f"from the femur frame's origin: are the values in the units of line "
+                        f"{self.units_line} ('units {self.units}')?",
+                        self.pose_lines[key],
+                    )
+
+    def check_shape(self) -> None:
+        """No closed loop, no fold back, no zig-zag (the complete fiber)."""
+        name, pts = self.fibers_name(), self.points
+        first, last = pts[0], pts[-1]
+        chord = math.sqrt(
+            (last[0] - first[0]) * (last[0] - first[0])
+            + (last[1] - first[1]) * (last[1] - first[1])
+            + (last[2] - first[2]) * (last[2] - first[2])
+        )
+        if not chord >= MIN_POINT_DISTANCE:
+            raise self.fail(
+                f"fiber {name}: its last point coincides with its first (a closed loop); a "
+                "fiber runs from its femoral insertion to its tibial one",
+                self.fiber_line,
+            )
+
+        def direction(k: int) -> list[float]:
+            a, b = pts[k], pts[k + 1]
+            d = math.sqrt(
+                (b[0] - a[0]) * (b[0] - a[0])
+                + (b[1] - a[1]) * (b[1] - a[1])
+                + (b[2] - a[2]) * (b[2] - a[2])
+            )
+            return [(b[q] - a[q]) / d for q in range(3)]
+
+        for k in range(1, len(pts) - 1):
+            u, w = direction(k - 1), direction(k)
+            c = u[0] * w[0] + u[1] * w[1] + u[2] * w[2]
+            if c < 0.0:
+                angle = math.acos(max(-1.0, c)) * 180.0 / math.pi
+                raise self.fail(
+                    f"fiber {name}: it folds back at point {k + 1} (turns by "
+                    f"{number_text(angle)} deg, at most 90)",
+                    self.fiber_line,
+                )
+        if self.length > MAX_LENGTH_CHORD * chord:
+            raise self.fail(
+                f"fiber {name}: its points span {number_text(self.length)} m, "
+                f"{number_text(self.length / chord)} times the {chord:.6g} m between its first "
+                "and last (at most 2: a zig-zag or a loop?)",
+                self.fiber_line,
+            )
 
     def finish(self) -> Specimen:
         last = max(self.line, 1)

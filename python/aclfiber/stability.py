@@ -61,7 +61,10 @@ A case **passes** when every step is either
   refusal equal to those before (the state kept), and after a rollback
   (fmi2SetFMUstate to the state saved before the step, as a master does) a
   shorter step -- h/10, h/100, ... with the pose increment shortened alike,
-  down to RETRY_DIVISIONS -- succeeds.  The case ends at the refusal.
+  down to RETRY_DIVISIONS -- succeeds, unless the FMU refused the step as
+  implausible (IMPLAUSIBLE: a tibial insertion faster than 100 m/s, which
+  a shorter step with its pose increment shortened alike is too, or a force
+  beyond the plausibility bound).  The case ends at the refusal.
   In the trajectory and random-pose groups a refusal fails the case (a
   knee's motion must be solved; no shorter step is tried).
 
@@ -123,6 +126,10 @@ GROUPS = (
 HOLD_STEPS = 2
 DEFAULT_STEP = 0.01  # s, the communication step of the one-axis cases
 RETRY_DIVISIONS = (10, 100, 1000, 10000, 100000, 1000000)
+# The FMU's messages for a step refused as implausible before it is solved
+# (docs/fmi-interface.md "Plausibility bounds"): a pose change faster than
+# any knee moves, or outputs beyond the plausibility bounds.
+IMPLAUSIBLE = ("m/s (at most", "beyond its plausibility bound")
 ENERGY_GROWTH = {"quasistatic": 1e-9}  # of the largest mechanical energy; dynamic: relTol
 
 STIFFNESS = (1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8)
@@ -764,6 +771,9 @@ def _refusal(f, e, saved, schedule, poses, rec, retry=True) -> str | None:
         if not np.array_equal(saved["outputs"], after, equal_nan=True):
             return f"step {k} refused but the outputs changed"
         if not retry:
+            return None
+        if any(phrase in reason for phrase in IMPLAUSIBLE):
+            rec["implausible"] = True  # no shorter step at the same speed can do better
             return None
         rec["retry_step_s"] = _retry(
             f, state, schedule.t[k - 1], schedule.h[k - 1], poses[k - 1], poses[k]

@@ -475,7 +475,8 @@ static inline Run reference_run(int divisions)
  * held at 1 mm stretch: its free particle moving along the fiber is a linear
  * oscillator of mass m = mass and stiffness 2 lambda (two segments of
  * lambda = stiffness (M - 1) / N = 2 stiffness): period 2 pi sqrt(m / (2
- * lambda)).  The tibia is moved by 0.2 mm within 1e-7 s and held: the particle
+ * lambda)).  The tibia is moved by 0.2 mm within 4e-6 s (50 m/s, below
+ * ACL_MAX_INSERTION_SPEED; 1/500 of the period) and held: the particle
  * oscillates by 0.1 mm about the new midpoint.  The period is measured from
  * the zero crossings over 6 periods sampled 64 times a period (linear
  * interpolation of a crossing: ~(2 pi / 64)^2 / 24 / 64 ~ 6e-6 of a period).
@@ -502,9 +503,9 @@ static inline void check_oscillator_period(int solver, const char *name)
     CHECK(m != NULL, "acl_model_create: %s", err);
     if (!m) return;
     P[2] = stretch + jump;
-    int ok = acl_model_step(m, P, 1e-7, err, sizeof err) == 0, crossings = 0, steps = 0;
+    int ok = acl_model_step(m, P, 4e-6, err, sizeof err) == 0, crossings = 0, steps = 0;
     CHECK(ok, "the jump: %s", err);
-    double t = 1e-7, y = acl_model_particles(m, 0)[5] - zEq, first = 0.0, last = 0.0, amp = 0.0, off = 0.0;
+    double t = 4e-6, y = acl_model_particles(m, 0)[5] - zEq, first = 0.0, last = 0.0, amp = 0.0, off = 0.0;
     for (int k = 0; ok && k < 6 * 64; k++) {
         ok = acl_model_step(m, P, hc, err, sizeof err) == 0;
         CHECK(ok, "step %d: %s", k, err);

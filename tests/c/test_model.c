@@ -250,7 +250,8 @@ static void test_per_fiber_stiffness(void)
 
 /* acl_model_set_stiffness_scale: every fiber's EA, the fiberStiffness output
  * and (2 particles, at a fixed pose) every tension scale with it linearly from
- * the next step on; a value outside (0, 1e3] is refused with a message and
+ * the next step on, and a step whose tensions would so exceed ACL_MAX_FORCE
+ * is refused; a value outside (0, 1e3] is refused with a message and
  * changes nothing. */
 static void test_stiffness_scale(void)
 {
@@ -279,6 +280,15 @@ static void test_stiffness_scale(void)
             err[0] = '\0';
             CHECK(acl_model_set_stiffness_scale(m, sc, err, sizeof err) == 0, "refused: %s", err);
             CHECK(acl_model_params(m)->stiffnessScale == sc, "params say %g", acl_model_params(m)->stiffnessScale);
+            double Fmax = 0.0;
+            for (int f = 0; f < NF; f++) Fmax = fmax(Fmax, sc * F1[f]);
+            if (Fmax > ACL_MAX_FORCE) { /* the tensions would be implausible: refused, state kept */
+                double before = o->fiberForce[0];
+                CHECK(acl_model_step(m, P, 0.0, err, sizeof err) != 0, "a step to %.6g N accepted", Fmax);
+                CHECK(strstr(err, "plausibility bound") != NULL, "message '%s'", err);
+                CHECK(o->fiberForce[0] == before, "fiber.force[1] %.17g, was %.17g", o->fiberForce[0], before);
+                continue;
+            }
             if (step(m, P, 0.0)) continue;
             for (int f = 0; f < NF; f++) {
                 CHECK_CLOSE(o->fiberStiffness[f], sc * K1[f], 1e-15, 0.0);

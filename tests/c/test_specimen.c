@@ -37,7 +37,7 @@ static const char VALID[] = "# a specimen for the tests\n"
                             "\t 0 0 0\n"
                             "1.5 0 +2E1\n"
                             "  # a comment between points\n"
-                            "2. 1 -3\n"
+                            "2. -1 35\n"
                             "fiber PL-1 2 -0.05\n"
                             "5 5 5\n"
                             "5 5 10.5#no space before the comment\n"
@@ -66,7 +66,7 @@ static int test_valid(void)
     REQUIRE(f->refStrain == 0.02);
     REQUIRE(f->points[0] == 0 && f->points[1] == 0 && f->points[2] == 0);
     REQUIRE(f->points[3] == 1.5 * 0.001 && f->points[4] == 0 && f->points[5] == 20 * 0.001);
-    REQUIRE(f->points[6] == 2 * 0.001 && f->points[7] == 1 * 0.001 && f->points[8] == -3 * 0.001);
+    REQUIRE(f->points[6] == 2 * 0.001 && f->points[7] == -1 * 0.001 && f->points[8] == 35 * 0.001);
     REQUIRE(near(f->points[5], 0.02, 1e-17));
     f = &s.fibers[1];
     REQUIRE(strcmp(f->name, "PL-1") == 0);
@@ -371,6 +371,27 @@ static const BadCase BAD[] = {
      "duplicated trajectory 'a'"},
     {"trajectory after fibers", HDR ONE "trajectory a\nend\n", 8, "'trajectory' must come before the fibers"},
     {"trajectory case", HDR "Trajectory a\n", 4, "unknown keyword 'Trajectory'"},
+    /* poses and fiber shapes no knee has (issue 13): reported at load, with the line */
+    {"acquisition_pose far", HDR "acquisition_pose 1e300 0 0 1 0 0 0 1 0 0 0 1\n" ONE "end\n", 4,
+     "acquisition_pose: its x = 1e+297 m is more than 1 m from the femur frame's origin"},
+    {"acquisition_pose just beyond 1 m", HDR "acquisition_pose 0 0 -1000.0000000000001 1 0 0 0 1 0 0 0 1\n" ONE "end\n",
+     4, "its z = -1.0000000000000002 m is more than 1 m"},
+    {"sensor_reference far",
+     "aclfiber-specimen 1\nname s\nsensor_reference 0 2 0 1 0 0 0 1 0 0 0 1\nunits m\n" ONE "end\n", 3,
+     "sensor_reference: its y = 2 m is more than 1 m from the femur frame's origin: are the values in the "
+     "units of line 4 ('units m')?"},
+    {"closed loop", HDR "fibers 1\nfiber A 4 0\n0 0 0\n10 0 0\n10 10 0\n0 0 0\n", 5,
+     "fiber A: its last point coincides with its first (a closed loop)"},
+    {"folds back", HDR "fibers 1\nfiber Z 4 0\n0 0 0\n0 0 10\n1 0 5\n1 0 20\n", 5,
+     "fiber Z: it folds back at point 2 (turns by 168.69"},
+    {"folded in the plane", HDR "fibers 1\nfiber Z 5 0\n0 0 0\n10 0 1\n0 0 2\n10 0 3\n0 0 4\n", 5,
+     "fiber Z: it folds back at point 2"},
+    {"a square spiral, over twice its chord",
+     HDR "fibers 1\nfiber S 6 0\n0 0 0\n10 0 0\n10 10 0\n0 10 0\n0 0 1\n10 0 1\n", 5,
+     "fiber S: its points span 0.05004987562112089 m, 4.980148760839956 times the 0.0100499 m between its first and "
+     "last"},
+    {"a loop around", HDR "fibers 1\nfiber L 6 0\n0 0 0\n10 0 0\n17 7 0\n17 17 0\n10 24 0\n0 1 0\n", 5,
+     "fiber L: it folds back at point 5"},
 };
 
 static int check_bad(const BadCase *c, const char *text, size_t len)
@@ -436,19 +457,20 @@ static int test_long_line(void)
     return 0;
 }
 
-/* What the plausibility and coincidence rules must let through: lengths just
- * inside 0.1 mm..1 m (the polyline, not the chord, counts), points that
- * repeat non-consecutively, fibers that share an insertion, and a fiber of
- * the largest point count. */
+/* What the plausibility, coincidence and shape rules must let through:
+ * lengths just inside 0.1 mm..1 m (the polyline, not the chord, counts),
+ * points that repeat non-consecutively (a square loop, turning by 90 deg, the
+ * most accepted, at each corner), fibers that share an insertion, and a fiber
+ * of the largest point count. */
 static int test_accepted_edges(void)
 {
     static const char *ok[] = {
         "aclfiber-specimen 1\nname s\nunits m\nfibers 1\nfiber A 2 0\n0 0 0\n0 0.999999 0\nend\n",
         HDR "fibers 1\nfiber A 2 0\n0 0 0\n0.10001 0 0\nend\n",
-        /* chord 0.06 mm, polyline 0.12 mm */
-        HDR "fibers 1\nfiber A 3 0\n0 0 0\n0 0.06 0\n0 0 0.06\nend\n",
-        /* a loop back to the femoral insertion, then on */
-        HDR "fibers 1\nfiber A 4 0\n0 0 0\n5 0 0\n0 0 0\n0 -20 0\nend\n",
+        /* chord 0.09 mm, polyline 0.12 mm */
+        HDR "fibers 1\nfiber A 3 0\n0 0 0\n0.045 0.04 0\n0.09 0 0\nend\n",
+        /* a square loop back to the femoral insertion, then on */
+        HDR "fibers 1\nfiber A 6 0\n0 0 0\n5 0 0\n5 5 0\n0 5 0\n0 0 0\n0 -20 0\nend\n",
         /* B starts where A starts, C where A ends */
         HDR "fibers 3\nfiber A 2 0\n0 0 0\n0 -20 0\nfiber B 2 0\n0 0 0\n1 -20 0\n"
             "fiber C 2 0\n0 -20 0\n2 -20 5\nend\n",

@@ -1,4 +1,5 @@
-/* The bounds the dynamic solvers share (step_control.c): the internal step
+/* The bounds of a call (step_control.c): the work budget of a step and an
+ * initialization; the internal step
  * an adaptive solver takes of its proposal, when it gives up, how many
  * internal steps a communication step may cost; and through the public API
  * (acl_model.h) on the soft ligament of fixtures.h, a fast motion that forces
@@ -217,8 +218,81 @@ static void test_rejections(void)
     }
 }
 
+/* ------------------------------------------------------------------ */
+/* The work budget */
+
+/* For every solver, a step that takes W > 1e4 particle evaluations at the
+ * default workBudget is refused at workBudget 1e4 (the least accepted) with a
+ * message naming it, at once (the work within one Newton iteration's of the
+ * budget: no retries), the state and the outputs bit for bit as before; the
+ * same step then succeeds at the default budget, as on a model that never
+ * saw the refusal.  An initialization over its budget fails alike. */
+static void test_work_budget(void)
+{
+    static const int solvers[4] = {ACL_SOLVER_QUASISTATIC, ACL_SOLVER_IMPLICIT, ACL_SOLVER_EXPLICIT,
+                                   ACL_SOLVER_BACKWARD_EULER};
+    for (int is = 0; is < 4; is++) {
+        snprintf(g_ctx, sizeof g_ctx, "work budget, solver %d", solvers[is]);
+        AclParams p = soft_params(solvers[is]);
+        /* enough work for the step at a budget of 1e4, little enough at the default */
+        const int M = p.particlesPerFiber = solvers[is] == ACL_SOLVER_QUASISTATIC ? 300 : 20;
+        double P0[12], P1[12];
+        motion(0.0, P0);
+        motion(1.0, P1);
+        Spec *sp = soft_ligament();
+        AclModel *ref = create(sp, &p, P0), *m = create(sp, &p, P0);
+        free(sp);
+        if (!ref || !m) {
+            acl_model_free(ref);
+            acl_model_free(m);
+            continue;
+        }
+        char err[512] = "";
+        CHECK(acl_model_step(ref, P1, 0.05, err, sizeof err) == 0, "reference step: %s", err);
+        const double W = ref->budget.work;
+        CHECK(W > 1e4, "the step takes only %.0f particle evaluations", W);
+        size_t n0, n1;
+        unsigned char *before = state_of(m, &n0);
+        AclOutputs o0 = *acl_model_outputs(m);
+        double force0 = o0.fiberForce[0], shape0 = o0.fiberShape[5];
+        m->lig.p.workBudget = 1e4;
+        err[0] = '\0';
+        CHECK(acl_model_step(m, P1, 0.05, err, sizeof err) != 0, "accepted at workBudget 1e4");
+        CHECK(strstr(err, "work budget") && strstr(err, "workBudget = 10000"), "message '%s'", err);
+        CHECK(m->budget.work <= 1e4 + 200.0 * SOFT_NF * M, "%.0f particle evaluations before the refusal",
+              m->budget.work);
+        m->lig.p.workBudget = ref->lig.p.workBudget; /* the state holds the parameters */
+        unsigned char *after = state_of(m, &n1);
+        CHECK(before && after && n0 == n1 && memcmp(before, after, n0) == 0, "the state changed");
+        const AclOutputs *o = acl_model_outputs(m);
+        CHECK(o->fiberForce[0] == force0 && o->fiberShape[5] == shape0 && o->energy == o0.energy &&
+                  o->iterations == o0.iterations,
+              "the outputs changed");
+        CHECK(acl_model_step(m, P1, 0.05, err, sizeof err) == 0, "after the refusal: %s", err);
+        CHECK(memcmp(acl_model_particles(m, 0), acl_model_particles(ref, 0), 3 * M * sizeof(double)) == 0,
+              "the step after the refusal differs from the reference");
+        free(before);
+        free(after);
+        acl_model_free(ref);
+        acl_model_free(m);
+    }
+    snprintf(g_ctx, sizeof g_ctx, "work budget of an initialization");
+    AclParams p = soft_params(ACL_SOLVER_QUASISTATIC);
+    p.workBudget = 1e4;
+    p.particlesPerFiber = 200; /* relaxing 3 x 200 particles from the digitized shape takes more */
+    double P[12];
+    motion(1.0, P);
+    Spec *sp = soft_ligament();
+    char err[512] = "";
+    AclModel *m = acl_model_create(&sp->s, &p, P, NULL, err, sizeof err);
+    free(sp);
+    CHECK(m == NULL && strstr(err, "no equilibrium at the initial pose: work budget"), "created, or '%s'", err);
+    acl_model_free(m);
+}
+
 int main(void)
 {
+    test_work_budget();
     test_step_to_take();
     test_give_up();
     test_internal_steps();

@@ -133,8 +133,8 @@ _C_PROPERTIES = {
 @pytest.fixture(scope="module")
 def cparser(tmp_path_factory):
     """parse(data) of the C specimen reader (fmu_src/core/specimen*.c and the
-    rotation checks of pose.c it uses), through ctypes."""
-    sources = sorted(p.name for p in CORE.glob("specimen*.c")) + ["pose.c"]
+    rotation checks of pose.c and the number texts it uses), through ctypes."""
+    sources = sorted(p.name for p in CORE.glob("specimen*.c")) + ["pose.c", "number_text.c"]
     lib = c_library(tmp_path_factory.mktemp("cspec"), "libaclspecimen", *sources)
     lib.acl_specimen_parse.argtypes = [
         ctypes.c_char_p,

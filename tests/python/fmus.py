@@ -92,6 +92,22 @@ def run_cli(*args, timeout=600, env=None):
     )
 
 
+def run_child(code: str, *args, timeout: float) -> str:
+    """The standard output of `python -c CODE ARGS` with this checkout's
+    ``aclfiber``, which must exit with 0; a child that hangs raises
+    TimeoutExpired after ``timeout`` seconds, so that the test fails instead
+    of stalling CI."""
+    proc = subprocess.run(
+        [sys.executable, "-c", code, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ, PYTHONPATH=str(REPO / "python")),
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout
+
+
 # The knee's restraints, written out from knee_model.h's KneeRestraintId (not
 # read from the FMU): (name, coordinate index 0..4, sigma)
 RESTRAINTS = [

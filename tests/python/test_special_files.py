@@ -12,13 +12,11 @@ Without the FMUs the FMU tests are skipped, unless ACL_REQUIRE_FMU is set.
 
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from fmus import REPO, SPECIMEN
+from fmus import SPECIMEN, run_child
 
 TIMEOUT_S = 60
 PIPE_PHRASE = "is not a regular file (a pipe, a device or a socket)"
@@ -43,15 +41,7 @@ print(s.log())
 
 
 def _child(code: str, *args) -> str:
-    proc = subprocess.run(
-        [sys.executable, "-c", code, *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT_S,  # a hang raises TimeoutExpired: the test fails
-        env=dict(os.environ, PYTHONPATH=str(REPO / "python")),
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return proc.stdout
+    return run_child(code, *args, timeout=TIMEOUT_S)  # a hang fails the test
 
 
 def _initialize(version, folder, specimen="") -> str:

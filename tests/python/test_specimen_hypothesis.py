@@ -374,8 +374,11 @@ LENGTHS = {
     "m numbers under units mm": (_one_fiber("mm", "0 0 0", "0.025 0.01 0.003"), True),
     "exactly 1 m": (_one_fiber("m", "0 0 0", "1 0 0"), False),
     "1 m and an ulp": (_one_fiber("m", "0 0 0", "1.0000000000000002 0 0"), True),
-    "1 m as a polyline": (_one_fiber("m", "0 0 0", "0.5 0 0", "0 0 0"), False),
-    "just over 1 m as a polyline": (_one_fiber("m", "0 0 0", "0.5 0 0", "0 0 0", "0 0 1e-6"), True),
+    "1 m as a polyline": (_one_fiber("m", "0 0 0", "0.5 0 0", "0.5 0.5 0"), False),
+    "just over 1 m as a polyline": (
+        _one_fiber("m", "0 0 0", "0.5 0 0", "0.5 0.5 0", "0.5 0.5 1e-6"),
+        True,
+    ),
     "0.1 mm": (_one_fiber("mm", "0 0 0", "0.1 0 0"), False),
     "just under 0.1 mm": (_one_fiber("mm", "0 0 0", "0.0999999 0 0"), True),
     "differences overflow": (_one_fiber("m", "-1e308 0 0", "1e308 0 0"), True),
@@ -461,16 +464,20 @@ def valid_specimens(draw, exact=False):
     fibers = []
     for name in names:
         start = draw(st.lists(st.integers(-60000, 60000), min_size=3, max_size=3))
+        # a fiber runs on from one insertion to the other: each step goes
+        # 5000..8000 along the fiber's axis (one of +-x, +-y, +-z) and at most
+        # 2000 across, so that it turns by less than 90 deg and its polyline
+        # is less than twice its chord (the shape rules)
+        axis, sign = draw(st.integers(0, 2)), draw(st.sampled_from([-1, 1]))
+        across = st.integers(-2000, 2000)
         steps = draw(
-            st.lists(
-                st.lists(st.integers(-8000, 8000), min_size=3, max_size=3).filter(lambda s: any(s)),
-                min_size=1,
-                max_size=7,
-            )
+            st.lists(st.tuples(st.integers(5000, 8000), across, across), min_size=1, max_size=7)
         )
         ks = [start]
-        for s in steps:
-            ks.append([a + b for a, b in zip(ks[-1], s)])
+        for along, a, b in steps:
+            s = [a, b]
+            s.insert(axis, sign * along)
+            ks.append([p + q for p, q in zip(ks[-1], s)])
         points = [[um(k) for k in p] for p in ks]
         assume(MIN_FIBER_LENGTH <= _length(points) <= MAX_FIBER_LENGTH)
         strain = draw(st.integers(-8999, 9999)) / 10000

@@ -279,6 +279,19 @@ CASES = {
     "coincident points": (VALID.replace("1 -5 0.5", "0 0 0"), 12),
     "nearly coincident points": (VALID.replace("1 -5 0.5", "0 0 0.0000009"), 12),
     "duplicate fiber names": (VALID.replace("fiber C 4", "fiber A 4"), 17),
+    "closed loop": (VALID.replace("0.5 -10 0", "-1 0 0"), 17),
+    "fiber folds back": (VALID.replace("0 -6 0.3", "-1 0.5 0.1"), 17),
+    "fiber over twice its chord": (
+        VALID.replace(
+            "fiber C 4 -0.1\n-1 0 0\n-0.5 -3 0.2\n0 -6 0.3\n0.5 -10 0",
+            "fiber C 6 -0.1\n0 0 0\n10 0 0\n10 10 0\n0 10 0\n0 0 1\n10 0 1",
+        ),
+        17,
+    ),
+    "acquisition_pose beyond 1 m": (
+        VALID.replace("acquisition_pose 1 2 3", "acquisition_pose 1 2 3e6"),
+        5,
+    ),
     "refstrain 1": (VALID.replace("fiber B 2 0.02", "fiber B 2 1"), 14),
     "refstrain -0.9": (VALID.replace("fiber B 2 0.02", "fiber B 2 -0.9"), 14),
     "refstrain not a number": (VALID.replace("fiber B 2 0.02", "fiber B 2 x"), 14),
@@ -406,7 +419,10 @@ ACCEPTED = {
         "fibers 3", "".join(f"parameter p{i} {i}\n" for i in range(254)) + "fibers 3"
     ),
     "non-ASCII in comments": VALID.replace("# straight", "# gerade \u00fc\u00e9"),
-    "non-consecutive equal points": VALID.replace("0.5 -10 0", "-1 0 0"),
+    "non-consecutive equal points (a square loop, 90 deg at each corner)": VALID.replace(
+        "fiber C 4 -0.1\n-1 0 0\n-0.5 -3 0.2\n0 -6 0.3\n0.5 -10 0",
+        "fiber C 6 -0.1\n0 0 0\n5 0 0\n5 5 0\n0 5 0\n0 0 0\n0 -20 0",
+    ),
     "fiber properties at their bounds": VALID.replace(
         "fiber B 2 0.02", "fiber B 2 0.02 damping 0 stiffness 1e9 transitionStrain 0.5"
     ),
@@ -600,7 +616,8 @@ def test_trajectory_missing(tmp_path):
 def test_write_load_round_trip(tmp_path):
     rng = np.random.default_rng(3)
     fibers = [
-        Fiber(f"f{i}", np.cumsum(rng.normal(0, 0.004, (n, 3)), axis=0), e)
+        # steps of ~4 mm along z, ~1 mm across: fibers that do not fold back
+        Fiber(f"f{i}", np.cumsum(rng.normal(0, 0.001, (n, 3)) + [0, 0, 0.004], axis=0), e)
         for i, (n, e) in enumerate([(2, 0.0), (7, 0.05), (13, -0.2)])
     ]
     A = pose(rot_z(0.7) @ rot_y(-0.3), [0.001, -0.02, 0.003])

@@ -106,11 +106,23 @@ def test_structure(envelope):
 
 
 def test_refusals_were_retried(envelope):
+    """A refusal was followed by a shorter step that succeeded, unless the FMU
+    refused the step as implausible (a pose change faster than 100 m/s at the
+    tibial insertion: the shorter step, its pose increment shortened alike,
+    is as fast); both kinds occur in the quick sweep."""
     _, doc, _ = envelope
     refused = [r for r in doc["cases"] if r["outcome"] == "refused"]
-    assert refused, "the sweep should reach the explicit solver's step limit"
+    implausible = [r for r in refused if r.get("implausible")]
+    assert len(implausible) < len(refused), (
+        "the sweep should reach the explicit solver's step limit"
+    )
+    assert implausible, "the sweep's 1e-8 s steps of 5 deg should be refused as implausible"
     for r in refused:
-        assert r["retry_step_s"] is not None and r["retry_step_s"] < r["step_s"], r
+        if r.get("implausible"):
+            assert any(p in r["message"] for p in stability.IMPLAUSIBLE), r
+            assert "retry_step_s" not in r, r
+        else:
+            assert r["retry_step_s"] is not None and r["retry_step_s"] < r["step_s"], r
 
 
 def test_refused_cases_listed(envelope):

@@ -27,17 +27,14 @@ Without the FMUs the tests are skipped, unless ACL_REQUIRE_FMU is set.
 """
 
 import json
-import os
 import struct
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from test_fmu_state import Slave
 
-from fmus import REPO
+from fmus import run_child
 from slave import status_of
 
 TIMEOUT_S = 120
@@ -164,15 +161,8 @@ print(json.dumps({"status": status, "unchanged": bits(after) == bits(before) and
 
 
 def _run(version, folder, case) -> dict:
-    proc = subprocess.run(
-        [sys.executable, "-c", _CHILD, str(version), str(folder), case, str(Path(__file__).parent)],
-        capture_output=True,
-        text=True,
-        timeout=TIMEOUT_S,  # a hang raises TimeoutExpired: the test fails
-        env=dict(os.environ, PYTHONPATH=str(REPO / "python")),
-    )
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    out = run_child(_CHILD, version, folder, case, Path(__file__).parent, timeout=TIMEOUT_S)
+    return json.loads(out.strip().splitlines()[-1])
 
 
 @pytest.mark.parametrize("case", list(REASONS))
