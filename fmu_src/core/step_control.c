@@ -17,11 +17,13 @@
 #define MIN_STEP_RATIO     1e-12 /* smallest internal step / communication step */
 /* The CPU-time guard of a call, the last line should an evaluation cost
  * far more than measured: the larger of CPU_GUARD_S and CPU_PER_WORK s per
- * particle evaluation of the work budget (three times the slowest measured:
- * buildscripts/work_rate.py, docs/fmi-interface.md).  Process CPU time (clock(): in a host stepping
- * several instances in threads, theirs too, so it trips sooner, never later). */
-#define CPU_GUARD_S        5.0
-#define CPU_PER_WORK       1.4e-6
+ * particle evaluation of the work budget (twenty times the slowest measured,
+ * 0.46 us: buildscripts/work_rate.py, docs/fmi-interface.md).  It is process
+ * CPU time (clock(): in a host stepping several instances in threads, theirs
+ * too), so it must leave room for a call of a full budget under valgrind or
+ * a sanitizer, or four instances stepping in threads under helgrind. */
+#define CPU_GUARD_S        60.0
+#define CPU_PER_WORK       1e-5
 #define CLOCK_EVERY        2e4 /* particle evaluations (~10 ms) between readings of the CPU time */
 
 static double cpu_guard(const AclModel *m) { return fmax(CPU_GUARD_S, CPU_PER_WORK * m->lig.p.workBudget); }

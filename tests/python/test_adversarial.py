@@ -127,60 +127,89 @@ def _calls(out: dict) -> list[dict]:
 
 IMPLICIT, EXPLICIT, BACKWARD_EULER = 2, 3, 4
 
-# (name, parameters, poses (rows of passive_flexion), communication steps)
+BUDGET = "work budget of the call used up"
+
+# (name, parameters, poses (rows of passive_flexion), communication steps,
+# the phrase of the refusal that ends the case, None: every call solved).
+# The specimen's fibers carry their own EA, so the whole-ligament stiffness
+# 1e12 of the finding has no effect here: the stiffest is stiffnessScale 1e3.
 BUDGET_CASES = [
-    ("implicit, h = 1000 s", {"solver": IMPLICIT}, [0, 200], [1000.0]),
-    ("implicit, h = 10 s", {"solver": IMPLICIT}, [0, 200], [10.0]),
-    ("backwardEuler, h = 10 s", {"solver": BACKWARD_EULER}, [0, 200], [10.0]),
-    ("explicit, h = 1000 s", {"solver": EXPLICIT}, [0, 200], [1000.0]),
+    ("implicit, h = 1000 s", {"solver": IMPLICIT}, [0, 200], [1000.0], BUDGET),
+    ("implicit, h = 10 s", {"solver": IMPLICIT}, [0, 200], [10.0], BUDGET),
+    ("backwardEuler, h = 10 s", {"solver": BACKWARD_EULER}, [0, 200], [10.0], BUDGET),
     (
-        "implicit, stiffness 1e12 N/m",
-        {"solver": IMPLICIT, "stiffness": 1e12},
-        [0, 1, 2, 3],
-        [0.01] * 3,
+        "explicit, h = 1000 s",
+        {"solver": EXPLICIT},
+        [0, 200],
+        [1000.0],
+        "explicit solver: the communication step of 1000 s needs at least",
     ),
-    ("implicit, damping 1e9 N s/m", {"solver": IMPLICIT, "damping": 1e9}, [0, 1, 2, 3], [0.01] * 3),
+    (
+        "implicit, stiffnessScale 1e3",
+        {"solver": IMPLICIT, "stiffnessScale": 1e3},
+        [0, 1],
+        [0.01],
+        None,
+    ),
+    ("implicit, damping 1e9 N s/m", {"solver": IMPLICIT, "damping": 1e9}, [0, 1], [0.01], BUDGET),
     (
         "implicit, interFiberViscosity 1e9 N s/m",
         {"solver": IMPLICIT, "interFiberViscosity": 1e9},
-        [0, 1, 2, 3],
-        [0.01] * 3,
+        [0, 1],
+        [0.01],
+        BUDGET,
     ),
     (
         "initialization at tolerance 1e-12, maxIterations 100000, 200 particles",
         {"tolerance": 1e-12, "maxIterations": 100000, "particlesPerFiber": 200},
         [100],
         [],
+        BUDGET,
     ),
 ]
 
 
 @pytest.mark.parametrize(
-    "name, parameters, rows, steps", BUDGET_CASES, ids=[c[0] for c in BUDGET_CASES]
+    "name, parameters, rows, steps, ends", BUDGET_CASES, ids=[c[0] for c in BUDGET_CASES]
 )
-def test_every_call_is_bounded(unzipped, name, parameters, rows, steps):
-    """Solved or refused with a reason, each call within CPU_LIMIT_S of CPU;
-    a refused step keeps the FMU's time."""
+def test_every_call_is_bounded(unzipped, name, parameters, rows, steps, ends):
+    """Each call within CPU_LIMIT_S of CPU, solved or refused with the
+    expected reason (a refused step keeps the FMU's time)."""
     out = _run(unzipped, 3, parameters, [_pose(r) for r in rows], steps)
-    t = 0.0
-    for k, c in enumerate(_calls(out)):
+    calls = _calls(out)
+    for k, c in enumerate(calls):
         assert c["cpu"] <= CPU_LIMIT_S, f"call {k} took {c['cpu']:.1f} s of CPU: {c['log'][-3:]}"
-        assert c["status"] in (OK, WARNING, DISCARD, ERROR), c
+    refused = [c for c in calls if c["status"] >= DISCARD]
+    if ends is None:
+        assert not refused and len(calls) == len(rows), [c["log"][-1:] for c in refused]
+    else:
+        assert len(refused) == 1 and refused[0] is calls[-1], [c["status"] for c in calls]
+        assert any(ends in m for m in refused[0]["log"]), refused[0]["log"]
+        if len(calls) > 1:
+            assert calls[-1]["time"] == sum(steps[: len(calls) - 2]), calls[-1]
+
+
+QUASISTATIC = 1
+
+
+@pytest.mark.parametrize("solver", [QUASISTATIC, IMPLICIT, EXPLICIT, BACKWARD_EULER])
+def test_extreme_step_sizes(unzipped, solver):
+    """Steps of 1e-300, 1e-15, 1e-6 and 1e3 s at a held pose, then one of
+    10 ms along the motion: each solved or refused with a reason within
+    CPU_LIMIT_S, every solved step's time right (_calls, test_every_call_is_bounded),
+    and the FMU still usable after them (the last step solved)."""
+    hold = _pose(0)
+    steps = [1e-300, 1e-15, 1e-6, 1e3, 0.01]
+    out = _run(unzipped, 3, {"solver": solver}, [hold] * 5 + [_pose(1)], steps)
+    t = 0.0
+    for k, c in enumerate(_calls(out)[1:], start=1):
+        assert c["cpu"] <= CPU_LIMIT_S, f"step {k} took {c['cpu']:.1f} s of CPU"
         if c["status"] >= DISCARD:
-            assert c["log"], f"call {k} refused without a reason"
-        if k >= 1:
-            if c["status"] <= WARNING:
-                t += steps[k - 1]
-            assert c["time"] == t, f"step {k}: time {c['time']}, expected {t}"
-
-
-def test_work_budget_refusal_names_it(unzipped):
-    """The long implicit step is refused by the work budget (not by another
-    bound), at the budget's CPU cost, not the guard's."""
-    out = _run(unzipped, 3, {"solver": IMPLICIT}, [_pose(0), _pose(200)], [1000.0])
-    step = out["steps"][0]
-    assert step["status"] == DISCARD
-    assert any("work budget of the call used up" in m for m in step["log"]), step["log"]
+            assert c["log"], f"step {k} refused without a reason"
+        else:
+            t += steps[k - 1]
+        assert c["time"] == t
+    assert out["steps"][-1]["status"] == OK, out["steps"][-1]["log"]
 
 
 def _turned(pose: list[float], deg: float) -> list[float]:

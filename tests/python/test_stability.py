@@ -120,7 +120,7 @@ def test_refusals_were_retried(envelope):
     for r in refused:
         if r.get("implausible"):
             assert any(p in r["message"] for p in stability.IMPLAUSIBLE), r
-            assert "retry_step_s" not in r, r
+            assert r.get("retry_step_s") is None, r
         else:
             assert r["retry_step_s"] is not None and r["retry_step_s"] < r["step_s"], r
 
