@@ -271,3 +271,70 @@ def test_parameter_value_printed_exactly(unzipped):
     text = next(m for c in refusals for m in c["log"] if "tolerance =" in m)
     value = text.split("tolerance = ")[1].split()[0]
     assert float(value) == below and value != "1e-12", text
+
+
+def _slave(unzipped, version: int):
+    from fmpy import read_model_description
+
+    from slave import Slave
+
+    return Slave(version, read_model_description(str(unzipped[version])), unzipped[version])
+
+
+def _derivative(s, unknown: str, known: str, seed: float):
+    vu, vk = [s.v[unknown]], [s.v[known]]
+    if s.version == 2:
+        return s.fmu.getDirectionalDerivative(vu, vk, [seed])
+    return s.fmu.getDirectionalDerivative(vu, vk, [seed, 0.0, 0.0], 3)  # FMI 3: whole arrays
+
+
+def _state_size(s) -> int:
+    state = s.get_state()
+    size = len(s.serialize(state))
+    (s.fmu.freeFMUstate if s.version == 2 else s.fmu.freeFMUState)(state)
+    return size
+
+
+@pytest.mark.parametrize("version", [2, 3])
+@pytest.mark.parametrize("seed", [math.nan, math.inf])
+def test_non_finite_seed_refused(unzipped, version, seed):
+    """A NaN or infinite seed is refused with Error and its name (before: NaN
+    returned with OK); a finite seed then works."""
+    from slave import status_of
+
+    s = _slave(unzipped, version)
+    try:
+        s.enter_init()
+        s.fmu.exitInitializationMode()
+        r1 = "tibia.r[1]" if version == 2 else "tibia.r"
+        f1 = "tibia.F[1]" if version == 2 else "tibia.F"
+        assert status_of(_derivative, s, f1, r1, seed) == ERROR
+        assert "not a finite number" in s.log()
+        assert all(math.isfinite(x) for x in _derivative(s, f1, r1, 1.0))
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_refused_derivative_in_initialization_builds_nothing(unzipped, version):
+    """In initialization mode, a directional derivative refused (the implicit
+    solver provides none) leaves the FMU state as small as before it (before:
+    it built the model, 342 -> 17 894 bytes); the initialization then works."""
+    from slave import status_of
+
+    s = _slave(unzipped, version)
+    try:
+        s.enter_init()
+        if version == 2:
+            s.fmu.setInteger([s.v["solver"]], [IMPLICIT])
+        else:
+            s.fmu.setInt64([s.v["solver"]], [IMPLICIT])
+        before = _state_size(s)
+        r1 = "tibia.r[1]" if version == 2 else "tibia.r"
+        f1 = "tibia.F[1]" if version == 2 else "tibia.F"
+        assert status_of(_derivative, s, f1, r1, 1.0) == ERROR
+        assert "quasistatic solver only" in s.log()
+        assert _state_size(s) == before
+        s.fmu.exitInitializationMode()
+    finally:
+        s.close()

@@ -113,6 +113,9 @@ def edit(case: str, data: bytes) -> bytes:
         "time 1e308": [(o["time"], 1e308)],
         "residual 1e300": [(o["residual"], 1e300)],
         "error estimate 2": [(o["error"], 2.0)],
+        "check value an ulp off": [
+            (data.index(struct.pack("<d", 1.5)), float(np.nextafter(1.5, 2.0)))
+        ],
     }
     return edited(data, cases[case])
 
@@ -129,6 +132,8 @@ REASONS = {
     "time 1e308": "beyond",
     "residual 1e300": "exceeds the tolerance",
     "error estimate 2": "the error estimate of the last step",
+    # printed so that it does not read as the value it should be
+    "check value an ulp off": "the double check value reads 1.5000000000000002, not 1.5",
 }
 
 # The child: a quasistatic instance after three steps of the default
