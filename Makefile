@@ -50,6 +50,10 @@ test: format-check fmu sanitize
 # Python is not built with ASan, so its runtime is preloaded and leak
 # detection is left to the C tests.
 SAN_PRELOAD = $(shell gcc -print-file-name=libasan.so):$(shell gcc -print-file-name=libubsan.so)
+# Tests that build FMUs from sources run in the main pytest only: here their
+# compiler would run with the sanitizer runtimes preloaded (180 of the
+# stage's 340 s on the 2-core VM, under load).
+SAN_SKIP = not rebuild_from_sources and not state_of_another_fmu
 
 sanitize: setup
 	cmake -S buildscripts -B $(BUILD_SAN) -DPython3_EXECUTABLE=$(abspath $(PY)) \
@@ -63,7 +67,7 @@ sanitize: setup
 	    $(PYTEST) tests/python/test_fmu_interface.py tests/python/test_prom.py \
 	        tests/python/test_fmu_state.py tests/python/test_directional_derivatives.py \
 	        tests/python/test_knee_fmu.py tests/python/test_fmi_misuse.py \
-	        tests/python/test_specimen_files.py
+	        tests/python/test_specimen_files.py -k "$(SAN_SKIP)"
 	LD_PRELOAD=$(SAN_PRELOAD) ASAN_OPTIONS=detect_leaks=0 ACL_REQUIRE_FMU=1 \
 	    ACL_FMU_DIR=$(abspath $(BUILD_SAN))/dist \
 	    $(PY) -m pytest -q tests/python/test_coupling.py -k drawer_command

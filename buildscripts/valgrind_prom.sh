@@ -85,8 +85,14 @@ run() {
 }
 
 # 1. the PROM (what the issue asks for)
-run "memcheck: PROM, $(basename "$TRAJECTORY") of $(basename "$SPECIMEN") (FMI 3 quasistatic) + $STEPS implicit steps (FMI 2)" \
-    "${MEMCHECK[@]}" -- "$DRIVER" "$SCRATCH" "$BIN2" "$BIN3" "$RESOURCES" "$TRAJECTORY" "$STEPS"
+# Every 4th pose (and the last) of the trajectory: memcheck finds errors by
+# code path, not by pose, and the whole trajectory took 72 s of make test.
+THIN="$SCRATCH/valgrind_prom_poses.csv"
+awk 'NR == 1 || (NR - 2) % 4 == 0 { print; next } { last = $0 } END { if ((NR - 2) % 4 != 0) print last }' \
+    "$TRAJECTORY" >"$THIN"
+trap 'rm -f "$LOG" "$THIN"' EXIT
+run "memcheck: PROM, every 4th pose of $(basename "$TRAJECTORY") of $(basename "$SPECIMEN") (FMI 3 quasistatic) + $STEPS implicit steps (FMI 2)" \
+    "${MEMCHECK[@]}" -- "$DRIVER" "$SCRATCH" "$BIN2" "$BIN3" "$RESOURCES" "$THIN" "$STEPS"
 # 2. the error paths: every misuse of tests/c/test_fmi_api.c, both FMUs
 KNEE2="$(find "$BUILD/knee/fmi2/binaries" -name 'ACLKnee.so' | head -n 1)"
 KNEE3="$(find "$BUILD/knee/fmi3/binaries" -name 'ACLKnee.so' | head -n 1)"
