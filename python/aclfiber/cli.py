@@ -669,7 +669,7 @@ def make_parser():
         action="append",
         help="only the cases of this group (repeatable; default all): 'stiffness x step', "
         "damping, mass, bending, resolution, increment, range, extreme, trajectory, "
-        "'random poses'",
+        "'random poses', combined",
     )
     _run_options(
         sb,

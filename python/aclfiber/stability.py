@@ -44,6 +44,18 @@ slack fiber's equilibrium must be found wherever a knee goes):
     axial laws at particlesPerFiber 2..2560 (fewer poses at the finer
     resolutions).
 
+The last group combines the extremes:
+
+``combined``
+    a scrambled Sobol sample (seed COMBINED_SEED, COMBINED_SAMPLES points,
+    QUICK["combined"] in --quick: the first of them) over every axis at once
+    (:data:`COMBINED_AXES`): stiffness, communication step, damping, mass,
+    bending stiffness, particlesPerFiber, the pose increment (flexion and
+    anterior translation, in one step of h), inter-fiber viscosity,
+    tolerance and maxIterations, each over its one-axis group's range, the
+    same points for every solver.  The report counts its refusals by kind
+    (:data:`REFUSAL_KINDS`) and tabulates every sample.
+
 The dynamic solvers run with ``maxStep`` = h, so that their own error or
 energy control decides the internal step (backwardEuler: one step per
 communication step).
@@ -105,6 +117,8 @@ __all__ = [
     "run_envelope",
     "summarize",
     "summary_markdown",
+    "combined_samples",
+    "refusal_kind",
     "write_outputs",
     "SOLVERS",
     "GROUPS",
@@ -122,6 +136,7 @@ GROUPS = (
     "extreme",
     "trajectory",  # quasistatic only, as the next
     "random poses",
+    "combined",
 )
 HOLD_STEPS = 2
 DEFAULT_STEP = 0.01  # s, the communication step of the one-axis cases
@@ -130,6 +145,19 @@ RETRY_DIVISIONS = (10, 100, 1000, 10000, 100000, 1000000)
 # (docs/fmi-interface.md "Plausibility bounds"): a pose change faster than
 # any knee moves, or outputs beyond the plausibility bounds.
 IMPLAUSIBLE = ("m/s (at most", "beyond its plausibility bound")
+# What a refusal was, from the FMU's message: the first kind whose phrase it
+# holds (the budgets before the solver's own limits, as a message that gave
+# up names the limit it met last).
+REFUSAL_KINDS = (
+    ("insertion speed beyond 100 m/s (implausible)", ("m/s (at most",)),
+    ("output beyond its plausibility bound (implausible)", ("beyond its plausibility bound",)),
+    ("work budget used up", ("work budget of the call used up",)),
+    ("CPU-time guard", ("CPU-time guard",)),
+    ("internal-step limit", ("internal steps of", "internal steps (the most")),
+    ("solver gave up (halvings, rejections)", ("gave up",)),
+    ("Newton did not converge", ("did not converge",)),
+    ("fiber stretched beyond its bound", ("times its rest length",)),
+)
 ENERGY_GROWTH = {"quasistatic": 1e-9}  # of the largest mechanical energy; dynamic: relTol
 
 STIFFNESS = (1e2, 1e3, 1e4, 1e5, 1e6, 1e7, 1e8)
@@ -180,6 +208,35 @@ PROM_OFFSETS = {
     "knee_tz_r": 3e-3,
 }
 
+# The combined group: every axis at once, a scrambled Sobol sample (a net:
+# the first 2^m points put one value of each axis in each of 2^m equal strata
+# of its range, and the quick run's points are the first of the full run's),
+# the same points for every solver.  Each axis spans its one-axis group's
+# range (COMBINED_AXES: name, lowest, highest, scale); "log" is log-uniform,
+# "int" log-uniform rounded to an integer, "zero+log" is 0 on the lowest
+# ZERO_SHARE of the unit interval and log-uniform from the group's smallest
+# non-zero value on the rest.  Inter-fiber viscosity has no group of its own:
+# it spans the damping's factors; tolerance and maxIterations two decades and
+# one about their defaults (1e-6 N, 100), where a solve can still converge in
+# double precision at 1e8 N/m.  The pose increment (flexion, then anterior
+# translation of the tibia) is reached in one communication step of h.
+COMBINED_AXES = (
+    ("stiffness_N_per_m", STIFFNESS[0], STIFFNESS[-1], "log"),
+    ("step_s", STEPS[0], STEPS[-1], "log"),
+    ("damping_factor", DAMPING_FACTOR[1], DAMPING_FACTOR[-1], "zero+log"),
+    ("mass_kg", MASS[0], MASS[-1], "log"),
+    ("bending_factor", BENDING_FACTOR[1], BENDING_FACTOR[-1], "zero+log"),
+    ("knots", KNOTS[0], KNOTS[-1], "int"),
+    ("flexion_deg", FLEXION_DEG[0], FLEXION_DEG[-1], "log"),
+    ("translation_mm", TRANSLATION_MM[0], TRANSLATION_MM[-1], "log"),
+    ("viscosity_factor", DAMPING_FACTOR[1], DAMPING_FACTOR[-1], "zero+log"),
+    ("tolerance_N", 1e-8, 1e-4, "log"),
+    ("max_iterations", 30, 300, "int"),
+)
+ZERO_SHARE = 1.0 / 8.0
+COMBINED_SAMPLES = 128  # per solver in the full run (a power of 2)
+COMBINED_SEED = 13
+
 # --quick (make test): both ends of most axes, nothing in between; resolution
 # up to 50 knots, the largest pose increments only, the trajectories at 2 and
 # 20 knots and a few random poses at 20 (about a minute).
@@ -194,6 +251,7 @@ QUICK = {
     "flexion": (60.0,),
     "trajectory knots": (2, 20),
     "random knots": {20: 12},
+    "combined": 4,
 }
 
 
@@ -431,6 +489,43 @@ def _steps(start, target, n):
     return [_toward(start, target, k / n) for k in range(1, n + 1)]
 
 
+def combined_samples(n: int, seed: int = COMBINED_SEED) -> list[dict]:
+    """n points (a power of 2) of the combined group: {axis: value} over
+    COMBINED_AXES; the first k of n are those of a draw of k."""
+    from scipy.stats import qmc
+
+    m = int(round(math.log2(n)))
+    if 2**m != n:
+        raise ValueError(f"the combined sample needs a power of 2 points, not {n}")
+    unit = qmc.Sobol(len(COMBINED_AXES), scramble=True, seed=seed).random_base2(m)
+    out = []
+    for u in unit:
+        point = {}
+        for (name, lo, hi, scale), x in zip(COMBINED_AXES, u):
+            if scale == "zero+log":
+                if x < ZERO_SHARE:
+                    point[name] = 0.0
+                    continue
+                x = (x - ZERO_SHARE) / (1.0 - ZERO_SHARE)
+            v = lo * (hi / lo) ** float(x)
+            point[name] = int(round(v)) if scale == "int" else v
+        out.append(point)
+    return out
+
+
+def _combined_case_parameters(point: dict, defaults: dict) -> dict:
+    return {
+        "stiffnessScale": point["stiffness_N_per_m"] / defaults["ligament_stiffness"],
+        "damping": point["damping_factor"] * defaults["damping"],
+        "mass": point["mass_kg"],
+        "bendingStiffness": point["bending_factor"] * defaults["bendingStiffness"],
+        "particlesPerFiber": point["knots"],
+        "interFiberViscosity": point["viscosity_factor"] * defaults["interFiberViscosity"],
+        "tolerance": point["tolerance_N"],
+        "maxIterations": point["max_iterations"],
+    }
+
+
 def make_cases(
     poses: Poses, defaults: dict, quick: bool = False, solvers=SOLVERS, trajectories=None
 ) -> list:
@@ -568,6 +663,22 @@ def make_cases(
             [poses.twisted(30.0 * k) for k in (1, 2, 3)],
             twist_deg=90.0,
         )
+    points = combined_samples(q.get("combined", COMBINED_SAMPLES))
+    for solver in solvers:
+        for j, point in enumerate(points):
+            target = poses.flexed(point["flexion_deg"])
+            target[0] += point["translation_mm"] * 1e-3
+            add(
+                "combined",
+                f"combined {j + 1}: h {point['step_s']:.3g} s, flexion "
+                f"{point['flexion_deg']:.3g} deg + {point['translation_mm']:.3g} mm anterior",
+                solver,
+                _combined_case_parameters(point, defaults),
+                [target],
+                point["step_s"],
+                sample=j + 1,
+                **point,
+            )
     if "quasistatic" not in solvers:
         return cases
     for name, (vectors, h) in (trajectories or {}).items():
@@ -870,7 +981,9 @@ def run_envelope(
         md = fmu_mod.read_description(fmu_dir)
         base = run_parameters(md, specimen, specimen_dir)
         values = parameter_values(md, specimen)
-        defaults = {k: float(values[k]) for k in ("damping", "bendingStiffness")}
+        defaults = {
+            k: float(values[k]) for k in ("damping", "bendingStiffness", "interFiberViscosity")
+        }
         fem, tib, rest, defaults["ligament_stiffness"] = _geometry(
             fmu_dir, base, flexion_path(trajectory)[1][0]
         )
@@ -934,12 +1047,22 @@ def run_envelope(
         return doc
 
 
+def refusal_kind(message) -> str:
+    """The kind of a refusal (REFUSAL_KINDS) from the FMU's message; "other" if none."""
+    for kind, phrases in REFUSAL_KINDS:
+        if any(p in (message or "") for p in phrases):
+            return kind
+    return "other"
+
+
 def _listed(r) -> dict:
     """What the report says of a refused or failed case."""
     return {
         "group": r["group"],
         "name": r["name"],
         "parameters": r["parameters"],
+        "values": r["values"],
+        "kind": refusal_kind(r["message"]) if r.get("refused") else None,
         "at": r["at"],
         "message": r["message"],
         "reason": r["reason"],
@@ -972,6 +1095,11 @@ def summarize(doc) -> dict:
             g["solved"] += r["outcome"] == "solved"
             g["refused"] += bool(r.get("refused"))
             g["failed"] += not r["passed"]
+        refused_by_kind = {}
+        for r in rs:
+            if r["group"] == "combined" and r.get("refused"):
+                kind = refusal_kind(r["message"])
+                refused_by_kind[kind] = refused_by_kind.get(kind, 0) + 1
         out[solver] = {
             "cases": len(rs),
             "solved": sum(r["outcome"] == "solved" for r in rs),
@@ -979,6 +1107,7 @@ def summarize(doc) -> dict:
             "refused": [_listed(r) for r in rs if r.get("refused")],
             "failed": [_listed(r) for r in rs if not r["passed"]],
             "largest_solved_step_s_by_stiffness": {f"{k:g}": v for k, v in sorted(largest.items())},
+            "combined_refused_by_kind": refused_by_kind,
         }
     return out
 
@@ -1065,6 +1194,7 @@ def summary_markdown(doc) -> str:
             lines.append(
                 f"| {solver} | " + " | ".join(f"{row.get(k, float('nan')):g}" for k in ks) + " |"
             )
+    lines += _combined_markdown(doc)
     for solver, e in s.items():
         if e["refused"]:
             lines += [
@@ -1096,6 +1226,87 @@ def summary_markdown(doc) -> str:
                 for r in e["failed"]
             ]
     return "\n".join(lines) + "\n"
+
+
+_COMBINED_COLUMNS = (  # the combined cases' table: axis, heading, format
+    ("stiffness_N_per_m", "stiffness (N/m)", "{:.3g}"),
+    ("step_s", "h (s)", "{:.3g}"),
+    ("flexion_deg", "flexion (deg)", "{:.3g}"),
+    ("translation_mm", "anterior (mm)", "{:.3g}"),
+    ("damping_factor", "damping (x default)", "{:.3g}"),
+    ("mass_kg", "mass (kg)", "{:.3g}"),
+    ("bending_factor", "bending (x default)", "{:.3g}"),
+    ("knots", "particles", "{}"),
+    ("viscosity_factor", "viscosity (x default)", "{:.3g}"),
+    ("tolerance_N", "tolerance (N)", "{:.3g}"),
+    ("max_iterations", "maxIterations", "{}"),
+)
+
+
+def _combined_markdown(doc) -> list:
+    """The combined group's part of summary.md: counts per solver, the
+    refusals by kind, and every sample with its axis values and outcome per
+    solver (R: refused and solved shorter, I: refused as implausible, F:
+    failed)."""
+    s = doc["summary"]
+    rs = [r for r in doc["cases"] if r["group"] == "combined"]
+    if not rs:
+        return []
+    solvers = [x for x in s if any(r["solver"] == x for r in rs)]
+    lines = [
+        "",
+        "Combined extremes: every axis at once, a scrambled Sobol sample "
+        f"({len({r['values']['sample'] for r in rs})} points, the same for every solver):",
+        "",
+        "| solver | cases | solved | refused | failed |",
+        "|---|---|---|---|---|",
+    ]
+    for x in solvers:
+        g = s[x]["groups"]["combined"]
+        lines.append(f"| {x} | {g['cases']} | {g['solved']} | {g['refused']} | {g['failed']} |")
+    kinds = [k for k, _ in REFUSAL_KINDS] + ["other"]
+    kinds = [k for k in kinds if any(k in s[x]["combined_refused_by_kind"] for x in solvers)]
+    if kinds:
+        lines += [
+            "",
+            "Combined cases refused, by reason (from the FMU's message):",
+            "",
+            "| reason | " + " | ".join(solvers) + " |",
+            "|---" * (len(solvers) + 1) + "|",
+        ]
+        for k in kinds:
+            row = [str(s[x]["combined_refused_by_kind"].get(k, 0)) for x in solvers]
+            lines.append(f"| {k} | " + " | ".join(row) + " |")
+    outcome = {}
+    for r in rs:
+        mark = (
+            "F"
+            if not r["passed"]
+            else "I"
+            if r.get("implausible")
+            else "R"
+            if r["refused"]
+            else "ok"
+        )
+        outcome[(r["values"]["sample"], r["solver"])] = mark
+    samples = sorted({r["values"]["sample"]: r["values"] for r in rs}.items())
+    lines += [
+        "",
+        "The combined samples and each solver's outcome (ok: solved; R: refused, "
+        "then solved at a shorter step; I: refused as implausible; F: failed):",
+        "",
+        "| sample | "
+        + " | ".join(h for _, h, _ in _COMBINED_COLUMNS)
+        + " | "
+        + " | ".join(solvers)
+        + " |",
+        "|---" * (len(_COMBINED_COLUMNS) + len(solvers) + 1) + "|",
+    ]
+    for j, v in samples:
+        cells = [fmt.format(v[a]) for a, _, fmt in _COMBINED_COLUMNS]
+        cells += [outcome.get((j, x), "-") for x in solvers]
+        lines.append(f"| {j} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def write_outputs(doc, out_dir) -> list:
