@@ -53,8 +53,9 @@ The last group combines the extremes:
     bending stiffness, particlesPerFiber, the pose increment (flexion and
     anterior translation, in one step of h), inter-fiber viscosity,
     tolerance and maxIterations, each over its one-axis group's range, the
-    same points for every solver.  The report counts its refusals by kind
-    (:data:`REFUSAL_KINDS`) and tabulates every sample.
+    same points for every solver.  The report counts its refusals
+    (:data:`REFUSAL_KINDS`) and failures (:func:`failure_kind`) by kind and
+    tabulates every sample.
 
 The dynamic solvers run with ``maxStep`` = h, so that their own error or
 energy control decides the internal step (backwardEuler: one step per
@@ -1055,6 +1056,32 @@ def refusal_kind(message) -> str:
     return "other"
 
 
+# Why a case failed, from its reason (run_case's wording), for the counts
+FAILURE_KINDS = (
+    ("returned OK with non-finite outputs", "non-finite outputs"),
+    ("returned OK but", "returned OK, its accuracy test missed"),
+    ("mechanical energy grew", "energy grew at rest"),
+    ("refused but the outputs changed", "refused, the outputs changed"),
+    ("without a logged reason", "refused without a reason"),
+)
+
+
+def failure_kind(r) -> str:
+    """The kind of a failed case: a refused initialization or a refusal no
+    shorter step got past, by the FMU's message; else by why it failed."""
+    reason = r["reason"] or ""
+    if reason.startswith("initialization failed"):
+        return f"initialization refused: {refusal_kind(r['message'])}"
+    if "no shorter step" in reason:
+        return f"refused, no shorter step solved: {refusal_kind(r['message'])}"
+    if "of a knee's motion refused" in reason:
+        return f"knee's motion refused: {refusal_kind(r['message'])}"
+    for phrase, kind in FAILURE_KINDS:
+        if phrase in reason:
+            return kind
+    return "other"
+
+
 def _listed(r) -> dict:
     """What the report says of a refused or failed case."""
     return {
@@ -1063,6 +1090,7 @@ def _listed(r) -> dict:
         "parameters": r["parameters"],
         "values": r["values"],
         "kind": refusal_kind(r["message"]) if r.get("refused") else None,
+        "failure": None if r["passed"] else failure_kind(r),
         "at": r["at"],
         "message": r["message"],
         "reason": r["reason"],
@@ -1095,11 +1123,16 @@ def summarize(doc) -> dict:
             g["solved"] += r["outcome"] == "solved"
             g["refused"] += bool(r.get("refused"))
             g["failed"] += not r["passed"]
-        refused_by_kind = {}
+        refused_by_kind, failed_by_kind = {}, {}
         for r in rs:
-            if r["group"] == "combined" and r.get("refused"):
+            if r["group"] != "combined":
+                continue
+            if r.get("refused"):
                 kind = refusal_kind(r["message"])
                 refused_by_kind[kind] = refused_by_kind.get(kind, 0) + 1
+            if not r["passed"]:
+                kind = failure_kind(r)
+                failed_by_kind[kind] = failed_by_kind.get(kind, 0) + 1
         out[solver] = {
             "cases": len(rs),
             "solved": sum(r["outcome"] == "solved" for r in rs),
@@ -1108,6 +1141,7 @@ def summarize(doc) -> dict:
             "failed": [_listed(r) for r in rs if not r["passed"]],
             "largest_solved_step_s_by_stiffness": {f"{k:g}": v for k, v in sorted(largest.items())},
             "combined_refused_by_kind": refused_by_kind,
+            "combined_failed_by_kind": failed_by_kind,
         }
     return out
 
@@ -1277,6 +1311,18 @@ def _combined_markdown(doc) -> list:
         for k in kinds:
             row = [str(s[x]["combined_refused_by_kind"].get(k, 0)) for x in solvers]
             lines.append(f"| {k} | " + " | ".join(row) + " |")
+    failures = sorted({k for x in solvers for k in s[x]["combined_failed_by_kind"]})
+    if failures:
+        lines += [
+            "",
+            "Combined cases **failed**, by reason (each listed below):",
+            "",
+            "| reason | " + " | ".join(solvers) + " |",
+            "|---" * (len(solvers) + 1) + "|",
+        ]
+        for k in failures:
+            row = [str(s[x]["combined_failed_by_kind"].get(k, 0)) for x in solvers]
+            lines.append(f"| {_cell(k)} | " + " | ".join(row) + " |")
     outcome = {}
     for r in rs:
         mark = (

@@ -68,6 +68,7 @@ def test_structure(envelope):
         "range",
         "extreme",
     }
+    groups.add("combined")
     assert set(stability.GROUPS) == groups | {"trajectory", "random poses"}
     for solver in stability.SOLVERS:
         rs = [r for r in doc["cases"] if r["solver"] == solver]
@@ -120,7 +121,7 @@ def test_refusals_were_retried(envelope):
     for r in refused:
         if r.get("implausible"):
             assert any(p in r["message"] for p in stability.IMPLAUSIBLE), r
-            assert "retry_step_s" not in r, r
+            assert r["retry_step_s"] is None, r  # no shorter step tried
         else:
             assert r["retry_step_s"] is not None and r["retry_step_s"] < r["step_s"], r
 
@@ -150,6 +151,149 @@ def test_refused_cases_listed(envelope):
                 and f"step {at['step']} " in line
             ]
             assert rows, (solver, r["name"])
+
+
+# The combined group's axes as the issue and docs/stability.md state them
+# (each one-axis group's range; inter-fiber viscosity over the damping's
+# factors, tolerance 1e-8..1e-4 N, maxIterations 30..300): lowest, highest,
+# scale (log-uniform; int: log-uniform rounded; zero: 0 on the lowest eighth
+# of the unit interval, log-uniform above it).
+AXES = {
+    "stiffness_N_per_m": (1e2, 1e8, "log"),
+    "step_s": (1e-8, 10.0, "log"),
+    "damping_factor": (1e-2, 1e4, "zero"),
+    "mass_kg": (1e-6, 1.0, "log"),
+    "bending_factor": (1.0, 1e3, "zero"),
+    "knots": (2, 1000, "int"),
+    "flexion_deg": (0.1, 60.0, "log"),
+    "translation_mm": (0.01, 20.0, "log"),
+    "viscosity_factor": (1e-2, 1e4, "zero"),
+    "tolerance_N": (1e-8, 1e-4, "log"),
+    "max_iterations": (30, 300, "int"),
+}
+
+
+def _unit_interval(v, lo, hi, scale):
+    """Where in the unit interval the value v of an axis came from: (a, b)."""
+
+    def u(x):
+        return float(np.clip(np.log(x / lo) / np.log(hi / lo), 0.0, 1.0))
+
+    if scale == "zero":
+        return (0.0, 0.125) if v == 0 else (0.125 + 0.875 * u(v),) * 2
+    if scale == "int":
+        assert v == int(v)
+        return u(max(v - 0.5, lo)), u(v + 0.5)
+    return (u(v),) * 2
+
+
+def assert_stratified(points, sharp=False):
+    """Each axis's values of n points: within its range, and one in each of n
+    equal strata of its unit interval (the k lowest strata hold k points, each
+    point's interval counted as below a boundary when it surely is, or might
+    be); sharp: also n/8 zeros on the zero axes."""
+    n = len(points)
+    for axis, (lo, hi, scale) in AXES.items():
+        values = [p[axis] for p in points]
+        assert all(lo <= v <= hi or (scale == "zero" and v == 0) for v in values), axis
+        spans = [_unit_interval(v, lo, hi, scale) for v in values]
+        for k in range(1, n):
+            surely = sum(b < k / n for _, b in spans)
+            maybe = sum(a < k / n for a, _ in spans)
+            assert surely <= k <= maybe, (axis, k, sorted(values))
+        if sharp and scale == "zero":
+            assert values.count(0.0) == n // 8, axis
+
+
+def test_combined_sample_fills_every_range():
+    """The full run's sample (and its first points, the quick run's) spreads
+    every axis over its whole range, each axis on its own."""
+    full = stability.combined_samples(stability.COMBINED_SAMPLES)
+    assert stability.COMBINED_SAMPLES >= 64 and set(full[0]) == set(AXES)
+    assert_stratified(full, sharp=True)
+    quick = stability.QUICK["combined"]
+    assert stability.combined_samples(quick) == full[:quick]
+    assert_stratified(full[:quick])
+    for k in (8, 16, 32):
+        assert_stratified(full[:k])
+
+
+def test_combined_group(envelope):
+    """The quick run's combined cases: the same stratified sample for every
+    solver, the FMU parameters those of the sample, every case solved or a
+    listed refusal, the refusals counted by kind, every sample in
+    summary.md's table."""
+    out, doc, _ = envelope
+    md = (out / "summary.md").read_text()
+    defaults = doc["metadata"]["defaults"]
+    n = stability.QUICK["combined"]
+    samples = None
+    for solver in stability.SOLVERS:
+        rs = [r for r in doc["cases"] if r["solver"] == solver and r["group"] == "combined"]
+        points = [{a: r["values"][a] for a in AXES} for r in rs]
+        assert len(points) == n and (samples is None or points == samples), solver
+        samples = points
+        assert_stratified(points)
+        for r, v in zip(rs, points):
+            p = r["parameters"]
+            assert p["stiffnessScale"] * defaults["ligament_stiffness"] == pytest.approx(
+                v["stiffness_N_per_m"], rel=1e-12
+            )
+            assert p["damping"] == pytest.approx(v["damping_factor"] * defaults["damping"])
+            assert p["interFiberViscosity"] == pytest.approx(
+                v["viscosity_factor"] * defaults["interFiberViscosity"]
+            )
+            assert p["bendingStiffness"] == pytest.approx(
+                v["bending_factor"] * defaults["bendingStiffness"]
+            )
+            assert (p["mass"], p["particlesPerFiber"], p["tolerance"], p["maxIterations"]) == (
+                v["mass_kg"],
+                v["knots"],
+                v["tolerance_N"],
+                v["max_iterations"],
+            )
+            assert r["step_s"] == v["step_s"] and r["steps"] == 1 + stability.HOLD_STEPS
+            assert r["passed"] and (r["outcome"] == "solved") != r["refused"], r
+        e = doc["summary"][solver]
+        refused = [x for x in e["refused"] if x["group"] == "combined"]
+        assert [x["name"] for x in refused] == [r["name"] for r in rs if r["refused"]]
+        assert all(x["kind"] != "other" and x["failure"] is None for x in refused), refused
+        by_kind = e["combined_refused_by_kind"]
+        assert sum(by_kind.values()) == len(refused) == e["groups"]["combined"]["refused"]
+        for kind, count in by_kind.items():
+            assert count == sum(x["kind"] == kind for x in refused)
+            row = next(line for line in md.splitlines() if line.startswith(f"| {kind} |"))
+            cells = row.strip("|").split("|")[1:]
+            assert int(cells[stability.SOLVERS.index(solver)]) == count, row
+    for j, v in enumerate(samples, 1):
+        assert any(
+            line.startswith(f"| {j} | {v['stiffness_N_per_m']:.3g} | {v['step_s']:.3g} |")
+            for line in md.splitlines()
+        ), j
+    assert "Combined extremes" in md
+
+
+def test_refusal_kinds():
+    """The FMU's refusal messages (as it words them, docs/fmi-interface.md)
+    to their kinds."""
+    kind = stability.refusal_kind
+    assert kind("... at 120.5 m/s (at most 100 m/s): a pose jump") == (
+        "insertion speed beyond 100 m/s (implausible)"
+    )
+    assert "work budget" in kind(
+        "implicit solver: work budget of the call used up: 5000040 particle evaluations"
+    )
+    assert kind(
+        "explicit solver: the communication step of 10 s needs at least 9.77e+05 "
+        "internal steps of at most 1.02e-05 s"
+    ) == ("internal-step limit")
+    assert kind("Newton did not converge in 31 iterations (residual 1e-4 N)") == (
+        "Newton did not converge"
+    )
+    assert kind("fiber[1].force would be 2e5, beyond its plausibility bound") == (
+        "output beyond its plausibility bound (implausible)"
+    )
+    assert kind("something new") == "other"
 
 
 def _record(group, name, **extra):
