@@ -6,6 +6,11 @@ poses and steps at the extremes.
   in the trajectory and random-pose groups, quasistatic only, solved), and
   envelope.json has the structure summary.md's tables are made from; every
   refused case is listed in both with where it stopped and the FMU's message.
+* The combined group (every axis at once): the full run's Sobol sample and
+  the quick run's cases put one value of each axis in each equal stratum
+  of its range (checked from the values, on each axis alone), the FMU
+  parameters are those of the sample, every case is solved or a listed
+  refusal, counted by kind in summary.md.
 * The report's listing and the poses of the new groups without the FMU: a
   refused and a failed case in summary.md; knee_coordinates against
   knee_pose; the screw interpolation against scipy's expm and logm; the
