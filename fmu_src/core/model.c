@@ -249,13 +249,13 @@ static int accept_pose(const AclModel *m, const double in[12], double out[12], c
             snprintf(err, errLen,
                      "tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %s (accepted: %g, "
                      "re-orthonormalized up to %g)",
-                     acl_number_text(e, &t), ACL_ROTATION_EXACT, ROTATION_REPAIR);
+                     acl_number_text(e, ROTATION_REPAIR, &t), ACL_ROTATION_EXACT, ROTATION_REPAIR);
             return 1;
         }
         acl_log(m, ACL_LOG_WARNING,
                 "tibia.R is not orthonormal (|R^T R - I|, |det R - 1| up to %s > %g): replaced by the nearest "
                 "rotation",
-                acl_number_text(e, &t), ACL_ROTATION_EXACT);
+                acl_number_text(e, ACL_ROTATION_EXACT, &t), ACL_ROTATION_EXACT);
     }
     for (int f = 0; f < m->lig.N; f++) {
         double tib[3], rest = acl_rest_length(m, f);
@@ -265,7 +265,7 @@ static int accept_pose(const AclModel *m, const double in[12], double out[12], c
             snprintf(err, errLen,
                      "pose outside the ligament's range: fiber %d's insertions would be %.4g m apart, %s times "
                      "its rest length %.4g m (at most %g)",
-                     f + 1, d, acl_number_text(d / rest, &t), rest, MAX_STRETCH);
+                     f + 1, d, acl_number_text(d / rest, MAX_STRETCH, &t), rest, MAX_STRETCH);
             return 1;
         }
     }
@@ -287,7 +287,8 @@ static int insertion_too_fast(const AclModel *m, const double target[12], double
             snprintf(err, errLen,
                      "the pose change would move fiber %d's tibial insertion %.4g m in %.4g s, at %s m/s (at most "
                      "%g m/s): a pose jump, or a communication step far too short for it",
-                     f + 1, v3_dist(from, to), h, acl_number_text(speed, &t), ACL_MAX_INSERTION_SPEED);
+                     f + 1, v3_dist(from, to), h, acl_number_text(speed, ACL_MAX_INSERTION_SPEED, &t),
+                     ACL_MAX_INSERTION_SPEED);
             return 1;
         }
     }

@@ -254,7 +254,7 @@ static int check_state(const unsigned char *buf, size_t size, StateHeader *h, ch
     if (!(e <= ACL_ROTATION_EXACT)) {
         AclNumberText t;
         return acl_sr_fail(&r, "the pose's tibia.R is not a rotation: |R^T R - I|, |det R - 1| up to %s (at most %g)",
-                           acl_number_text(e, &t), ACL_ROTATION_EXACT);
+                           acl_number_text(e, ACL_ROTATION_EXACT, &t), ACL_ROTATION_EXACT);
     }
     return 0;
 }
@@ -304,9 +304,9 @@ static int check_content(const AclModel *m, const AclState *s, char *err, size_t
     /* every quasistatic solve converged within the tolerance (a dynamic one
      * may have accepted its rounding floor, which the state cannot tell) */
     if (m->lig.p.solver == ACL_SOLVER_QUASISTATIC && !(s->st.residual <= m->lig.p.tolerance)) {
-        AclNumberText r, t;
-        snprintf(err, errLen, "the residual of the last step %s N exceeds the tolerance %s N",
-                 acl_number_text(s->st.residual, &r), acl_number_text(m->lig.p.tolerance, &t));
+        AclNumberText r;
+        snprintf(err, errLen, "the residual of the last step %s N exceeds the tolerance %g N",
+                 acl_number_text(s->st.residual, m->lig.p.tolerance, &r), m->lig.p.tolerance);
         return 1;
     }
     if (check_shape(m, s->x, "the particle positions", err, errLen)) return 1;

@@ -288,8 +288,8 @@ int acl_minimize(AclModel *m, const AclImplicitStep *step, int f0, int f1, char 
         m->state.st.residual = fmax(m->state.st.residual, res);
         return 0;
     }
-    AclNumberText r, t;
-    snprintf(err, errLen, "Newton did not converge in %d iterations (residual %s N > tolerance %s N)",
-             m->lig.p.maxIterations, acl_number_text(res, &r), acl_number_text(tolerance, &t));
+    AclNumberText r;
+    snprintf(err, errLen, "Newton did not converge in %d iterations (residual %s N > tolerance %g N)",
+             m->lig.p.maxIterations, acl_number_text(res, tolerance, &r), tolerance);
     return 1;
 }

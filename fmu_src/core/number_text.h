@@ -1,4 +1,5 @@
-/* Numbers in messages: two different values never read the same. */
+/* Numbers in messages that compare a value with another (a bound, a
+ * tolerance): the value never reads as the other. */
 #ifndef ACL_NUMBER_TEXT_H
 #define ACL_NUMBER_TEXT_H
 
@@ -6,8 +7,10 @@ typedef struct {
     char s[32];
 } AclNumberText;
 
-/* x with %g's six significant digits, or as many more as it takes to read
- * back as x (at most 17); returns t->s. */
-const char *acl_number_text(double x, AclNumberText *t);
+/* x with %g's six significant digits, or as many more (at most 17) as it
+ * takes for the text to read back on x's side of `other` (not as other, nor
+ * beyond it) and to differ from other's %g text; %g alone if x == other or
+ * either is NaN.  Returns t->s.  The other value is printed with %g beside it. */
+const char *acl_number_text(double x, double other, AclNumberText *t);
 
 #endif

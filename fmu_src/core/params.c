@@ -62,8 +62,8 @@ int acl_params_check(const AclParams *p, char *err, size_t n)
         AclNumberText t;
         acl_param_range(i, range, sizeof range);
         if (q->isReal)
-            snprintf(err, n, "parameter %s = %s is outside the accepted range %s", q->name, acl_number_text(v, &t),
-                     range);
+            snprintf(err, n, "parameter %s = %s is outside the accepted range %s", q->name,
+                     acl_number_text(v, v < q->min ? q->min : q->max, &t), range);
         else
             snprintf(err, n, "parameter %s = %d is outside the accepted range %s", q->name, (int)v, range);
         return 1;
@@ -87,10 +87,9 @@ void acl_param_range(int index, char *buf, size_t len)
     if (len) buf[0] = '\0';
     if (index < 0 || index >= N_PARAMS) return;
     const ParamInfo *q = &PARAMS[index];
-    AclNumberText lo, hi;
     if (q->isReal)
-        snprintf(buf, len, "%s%s, %s%s", q->bounds == CLOSED ? "[" : "(", acl_number_text(q->min, &lo),
-                 acl_number_text(q->max, &hi), q->bounds == OPEN ? ")" : "]");
+        snprintf(buf, len, "%s%g, %g%s", q->bounds == CLOSED ? "[" : "(", q->min, q->max,
+                 q->bounds == OPEN ? ")" : "]");
     else
         snprintf(buf, len, "[%d, %d]", (int)q->min, (int)q->max);
 }

@@ -148,7 +148,7 @@ int acl_sdirk_path(AclModel *m, const double target[12], double h, char *err, si
         else {
             H = dt * fmax(0.2, 0.9 / sqrt(e));
             AclNumberText t;
-            snprintf(why, sizeof why, "error estimate %s > 1", acl_number_text(e, &t));
+            snprintf(why, sizeof why, "error estimate %s > 1", acl_number_text(e, 1.0, &t));
         }
         if (acl_give_up("implicit", t, h, H, rejects, why, err, errLen)) return 1;
         acl_log(m, ACL_LOG_DEBUG, "implicit: step of %g s at %g s rejected (%s), retrying with %g s", dt, t, why, H);

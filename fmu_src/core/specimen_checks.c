@@ -61,7 +61,7 @@ static int check_fiber_shape(Parser *P, const AclFiberData *f)
     const double *first = f->points, *last = f->points + 3 * (size_t)(f->nPoints - 1);
     double chord = sqrt((last[0] - first[0]) * (last[0] - first[0]) + (last[1] - first[1]) * (last[1] - first[1]) +
                         (last[2] - first[2]) * (last[2] - first[2]));
-    AclNumberText a, b;
+    AclNumberText a;
     if (!(chord >= MIN_POINT_DISTANCE))
         return specimen_fail(P, P->fiberLine,
                              "fiber %s: its last point coincides with its first (a closed loop); a fiber runs from "
@@ -75,13 +75,13 @@ static int check_fiber_shape(Parser *P, const AclFiberData *f)
         if (c < MAX_TURN_COS)
             return specimen_fail(P, P->fiberLine, "fiber %s: it folds back at point %d (turns by %s deg, at most 90)",
                                  f->name, k + 1,
-                                 acl_number_text(acos(fmax(-1.0, c)) * 180.0 / 3.14159265358979323846, &a));
+                                 acl_number_text(acos(fmax(-1.0, c)) * 180.0 / 3.14159265358979323846, 90.0, &a));
     }
     if (P->length > MAX_LENGTH_CHORD * chord)
         return specimen_fail(P, P->fiberLine,
-                             "fiber %s: its points span %s m, %s times the %.6g m between its first and last "
+                             "fiber %s: its points span %.6g m, %s times the %.6g m between its first and last "
                              "(at most 2: a zig-zag or a loop?)",
-                             f->name, acl_number_text(P->length, &a), acl_number_text(P->length / chord, &b), chord);
+                             f->name, P->length, acl_number_text(P->length / chord, MAX_LENGTH_CHORD, &a), chord);
     return 0;
 }
 
@@ -94,8 +94,9 @@ int specimen_check_pose_offset(Parser *P, const double pose[12], unsigned long l
             return specimen_fail(P, line,
                                  "%s: its %s = %s m is more than %g m from the femur frame's origin: are the values "
                                  "in the units of line %lu ('units %s')?",
-                                 keyword, what[k], acl_number_text(pose[k] * P->scale, &t), ACL_MAX_POSE_OFFSET,
-                                 P->unitsLine, P->scale == 1.0 ? "m" : "mm");
+                                 keyword, what[k],
+                                 acl_number_text(pose[k] * P->scale, copysign(ACL_MAX_POSE_OFFSET, pose[k]), &t),
+                                 ACL_MAX_POSE_OFFSET, P->unitsLine, P->scale == 1.0 ? "m" : "mm");
     return 0;
 }
 

@@ -52,7 +52,7 @@ int acl_over_budget(AclModel *m, char *err, size_t errLen)
         snprintf(err, errLen,
                  "work budget of the call used up: %.0f particle evaluations, more than workBudget = %s (a "
                  "shorter communication step, fewer particles or a looser tolerance needs less)",
-                 m->budget.work, acl_number_text(m->lig.p.workBudget, &budget));
+                 m->budget.work, acl_number_text(m->lig.p.workBudget, m->budget.work, &budget));
     else if (cpu > cpu_guard(m))
         snprintf(err, errLen,
                  "CPU-time guard of the call: %.3f s of CPU, more than %.3f s, after %.0f particle evaluations", cpu,

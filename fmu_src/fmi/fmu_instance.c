@@ -129,8 +129,8 @@ FmuStatus fmu_enter_initialization(FmuInstance *in, int startTimeGiven, double s
     }
     if (fabs(in->startTime) > FMU_MAX_TIME) {
         AclNumberText t;
-        fmu_log(in, FMU_ERROR, "%s: the start time %s is beyond +-%g s", fn, acl_number_text(in->startTime, &t),
-                FMU_MAX_TIME);
+        fmu_log(in, FMU_ERROR, "%s: the start time %s is beyond +-%g s", fn,
+                acl_number_text(in->startTime, FMU_MAX_TIME, &t), FMU_MAX_TIME);
         return FMU_ERROR;
     }
     in->time = in->startTime;
@@ -166,8 +166,8 @@ FmuStatus fmu_do_step(FmuInstance *in, double t, double h)
     }
     if (!(t + h <= FMU_MAX_TIME)) {
         AclNumberText end;
-        fmu_log(in, FMU_ERROR, "%s: the step would end at t = %s, beyond %g s", fn, acl_number_text(t + h, &end),
-                FMU_MAX_TIME);
+        fmu_log(in, FMU_ERROR, "%s: the step would end at t = %s, beyond %g s", fn,
+                acl_number_text(t + h, FMU_MAX_TIME, &end), FMU_MAX_TIME);
         return FMU_ERROR;
     }
     err[0] = '\0';

@@ -188,14 +188,14 @@ static int buffer_value(FmuInstance *in, const char *fn, const FmuVariable *v, F
 int fmu_range_check(const FmuVariable *v, size_t e, double x, char *msg, size_t len)
 {
     char index[32] = "";
-    AclNumberText value, lo, hi;
+    AclNumberText value;
     if (!v->ranged || (x >= v->min && x <= v->max)) return 0; /* NaN fails the comparisons */
     if (v->cols > 0)
         snprintf(index, sizeof index, "[%zu,%zu]", e / (size_t)v->cols + 1, e % (size_t)v->cols + 1);
     else if (v->n > 1)
         snprintf(index, sizeof index, "[%zu]", e + 1);
-    snprintf(msg, len, "value %s for '%s%s' is outside its accepted range [%s, %s]", acl_number_text(x, &value),
-             v->name, index, acl_number_text(v->min, &lo), acl_number_text(v->max, &hi));
+    snprintf(msg, len, "value %s for '%s%s' is outside its accepted range [%g, %g]",
+             acl_number_text(x, x < v->min ? v->min : v->max, &value), v->name, index, v->min, v->max);
     return 1;
 }
 

@@ -66,12 +66,17 @@ SPECIMEN_FILE = "specimen.txt"
 PathLike = str | Path
 
 
-def number_text(x: float) -> str:
-    """x as the FMU prints it in messages: %g's six significant digits, or
-    as many more as it takes to read back as x (fmu_src/core/number_text.c)."""
+def number_text(x: float, other: float) -> str:
+    """x as the FMU prints it beside ``other`` in messages: %g's six
+    significant digits, or as many more as it takes to read on x's side of
+    other (fmu_src/core/number_text.c)."""
+    shown = f"{other:g}"
     for digits in range(6, 17):
         text = f"{x:.{digits}g}"
-        if float(text) == x:
+        read = float(text)
+        if x == other or math.isnan(x) or math.isnan(other):
+            return text
+        if (read > other if x > other else read < other) and text != shown:
             return text
     return f"{x:.17g}"
 
@@ -456,7 +461,8 @@ class _Parser:
                 v = self.poses[key][k] * self.scale if key in self.poses else 0.0
                 if not abs(v) <= MAX_POSE_OFFSET:
                     raise self.fail(
-                        f"{key}: its {w} = {number_text(v)} m is more than {MAX_POSE_OFFSET:g} m "
+                        f"{key}: its {w} = {number_text(v, math.copysign(MAX_POSE_OFFSET, v))} m "
+                        f"is more than {MAX_POSE_OFFSET:g} m "
                         f"from the femur frame's origin: are the values in the units of line "
                         f"{self.units_line} ('units {self.units}')?",
                         self.pose_lines[key],
@@ -494,13 +500,13 @@ class _Parser:
                 angle = math.acos(max(-1.0, c)) * 180.0 / math.pi
                 raise self.fail(
                     f"fiber {name}: it folds back at point {k + 1} (turns by "
-                    f"{number_text(angle)} deg, at most 90)",
+                    f"{number_text(angle, 90.0)} deg, at most 90)",
                     self.fiber_line,
                 )
         if self.length > MAX_LENGTH_CHORD * chord:
             raise self.fail(
-                f"fiber {name}: its points span {number_text(self.length)} m, "
-                f"{number_text(self.length / chord)} times the {chord:.6g} m between its first "
+                f"fiber {name}: its points span {self.length:.6g} m, "
+                f"{number_text(self.length / chord, MAX_LENGTH_CHORD)} times the {chord:.6g} m between its first "
                 "and last (at most 2: a zig-zag or a loop?)",
                 self.fiber_line,
             )

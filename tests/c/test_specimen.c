@@ -388,8 +388,7 @@ static const BadCase BAD[] = {
      "fiber Z: it folds back at point 2"},
     {"a square spiral, over twice its chord",
      HDR "fibers 1\nfiber S 6 0\n0 0 0\n10 0 0\n10 10 0\n0 10 0\n0 0 1\n10 0 1\n", 5,
-     "fiber S: its points span 0.05004987562112089 m, 4.980148760839956 times the 0.0100499 m between its first and "
-     "last"},
+     "fiber S: its points span 0.0500499 m, 4.98015 times the 0.0100499 m between its first and last"},
     {"a loop around", HDR "fibers 1\nfiber L 6 0\n0 0 0\n10 0 0\n17 7 0\n17 17 0\n10 24 0\n0 1 0\n", 5,
      "fiber L: it folds back at point 5"},
 };

@@ -815,8 +815,9 @@ def test_every_input_has_a_range(knee_md):
 def test_input_range_boundaries(version, name, knee_md, knee_unzipped):
     """The range of the model description is the one the FMU checks, to the
     last bit: each end accepted when set (and by the step), the next double
-    outside refused with the element's name, the value printed exactly and
-    the range; a refused set changes nothing."""
+    outside refused with the element's name, the value printed so that it
+    reads outside the range, and the range exactly; a refused set changes
+    nothing."""
     lo, hi = input_ranges(knee_md[version])[name]
     s = knee(version, knee_md, knee_unzipped).init(flexion=30 * DEG)
     s.history(load_history(2))
@@ -845,7 +846,8 @@ def test_input_range_boundaries(version, name, knee_md, knee_unzipped):
             assert len(got) == 1, s.log()
             what, printed, got_lo, got_hi = got[0]
             assert what == element and (got_lo, got_hi) == (lo, hi), s.log()
-            assert printed == value or (np.isnan(value) and np.isnan(printed)), s.log()
+            assert not lo <= printed <= hi, s.log()  # NaN too
+            assert printed == value or abs(value) < 1e300, s.log()  # -1e300 and inf exactly
     s.free_state(state)
     s.close()
 
