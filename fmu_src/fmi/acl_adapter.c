@@ -575,6 +575,14 @@ FmuStatus fmu_model_directional_derivative(FmuModel *m, const char *fn, int buil
         const double *row = J + 12 * (size_t)jacobian_row(unknowns[i]);
         double sum = 0.0;
         for (int c = 0; c < 12; c++) sum += row[c] * du[c];
+        if (!isfinite(sum)) { /* finite seeds so large that the product overflows */
+            fmu_log(m->in, FMU_ERROR,
+                    "%s: the derivative of '%s' along the seed is %g, not a finite number (a seed too large?)", fn,
+                    unknowns[i].v->name, sum);
+            free(J);
+            if (built) free_model(m);
+            return FMU_ERROR;
+        }
         sensitivity[i] = sum;
     }
     free(J);

@@ -111,9 +111,27 @@ void fmu_free(FmuInstance *in)
     free(in);
 }
 
+/* Nonzero (logged) if t cannot be a start time.  Checked before it is kept,
+ * so that a refused call changes nothing and every state the instance writes
+ * has a start time it accepts back. */
+static int refuse_start_time(FmuInstance *in, const char *fn, double t)
+{
+    AclNumberText text;
+    if (!isfinite(t)) {
+        fmu_log(in, FMU_ERROR, "%s: the start time is not finite", fn);
+        return 1;
+    }
+    if (fabs(t) > FMU_MAX_TIME) {
+        fmu_log(in, FMU_ERROR, "%s: the start time %s is beyond +-%g s", fn, acl_number_text(t, &text), FMU_MAX_TIME);
+        return 1;
+    }
+    return 0;
+}
+
 FmuStatus fmu_setup_experiment(FmuInstance *in, double startTime)
 {
-    if (fmu_illegal_call(in, FMU_CALL_SETUP_EXPERIMENT, "fmi2SetupExperiment")) return FMU_ERROR;
+    const char *fn = "fmi2SetupExperiment";
+    if (fmu_illegal_call(in, FMU_CALL_SETUP_EXPERIMENT, fn) || refuse_start_time(in, fn, startTime)) return FMU_ERROR;
     in->startTime = startTime;
     return FMU_OK;
 }
@@ -121,19 +139,9 @@ FmuStatus fmu_setup_experiment(FmuInstance *in, double startTime)
 FmuStatus fmu_enter_initialization(FmuInstance *in, int startTimeGiven, double startTime)
 {
     const char *fn = FN(in, "EnterInitializationMode");
-    if (fmu_illegal_call(in, FMU_CALL_ENTER_INIT, fn)) return FMU_ERROR;
-    if (startTimeGiven) in->startTime = startTime;
-    if (!isfinite(in->startTime)) {
-        fmu_log(in, FMU_ERROR, "%s: the start time is not finite", fn);
-        return FMU_ERROR;
-    }
-    if (fabs(in->startTime) > FMU_MAX_TIME) {
-        AclNumberText t;
-        fmu_log(in, FMU_ERROR, "%s: the start time %s is beyond +-%g s", fn, acl_number_text(in->startTime, &t),
-                FMU_MAX_TIME);
-        return FMU_ERROR;
-    }
-    in->time = in->startTime;
+    const double start = startTimeGiven ? startTime : in ? in->startTime : 0.0;
+    if (fmu_illegal_call(in, FMU_CALL_ENTER_INIT, fn) || refuse_start_time(in, fn, start)) return FMU_ERROR;
+    in->startTime = in->time = start;
     in->state = ST_INIT;
     return FMU_OK;
 }

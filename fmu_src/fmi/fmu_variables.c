@@ -114,6 +114,7 @@ FmuStatus fmu_get(FmuInstance *in, const char *fn, const unsigned int vr[], size
     int needOutputs = 0;
     char err[256];
     if (fmu_illegal_call(in, FMU_CALL_GET, fn)) return FMU_ERROR;
+    in->warned = 0; /* building the model in initialization mode may warn */
     if (check_refs(in, fn, vr, nvr, type, nValues, values, &needOutputs) != FMU_OK) return FMU_ERROR;
     if (needOutputs && ensure_outputs(in, fn) != FMU_OK) return FMU_ERROR;
     for (i = 0; i < nvr; i++) {
@@ -140,7 +141,7 @@ FmuStatus fmu_get(FmuInstance *in, const char *fn, const unsigned int vr[], size
             }
         }
     }
-    return FMU_OK;
+    return fmu_call_status(in);
 }
 
 /* Element k of a set call's buffer as an FmuValue; nonzero (logged) if an
@@ -297,6 +298,7 @@ FmuStatus fmu_directional_derivative(FmuInstance *in, const char *fn, const unsi
     size_t nk, nu;
     FmuStatus status = FMU_ERROR;
     if (fmu_illegal_call(in, FMU_CALL_GET, fn)) return FMU_ERROR;
+    in->warned = 0; /* building the model in initialization mode may warn */
     if (!FMU_MODEL_INFO.providesDerivatives) return fmu_unsupported(in, fn);
     if ((nUnknowns && (!unknowns || !sensitivity)) || (nKnowns && (!knowns || !seed))) {
         fmu_log(in, FMU_ERROR, "%s: NULL argument", fn);
@@ -317,6 +319,7 @@ FmuStatus fmu_directional_derivative(FmuInstance *in, const char *fn, const unsi
             goto done;
         }
     status = fmu_model_directional_derivative(in->model, fn, in->state == ST_INIT, eu, nu, ek, nk, seed, sensitivity);
+    if (status == FMU_OK) status = fmu_call_status(in);
 done:
     free(ek);
     free(eu);
