@@ -847,7 +847,7 @@ def test_input_range_boundaries(version, name, knee_md, knee_unzipped):
             what, printed, got_lo, got_hi = got[0]
             assert what == element and (got_lo, got_hi) == (lo, hi), s.log()
             assert not lo <= printed <= hi, s.log()  # NaN too
-            assert printed == value or abs(value) < 1e300, s.log()  # -1e300 and inf exactly
+            assert printed == value or not abs(value) >= 1e300, s.log()  # -1e300, inf exactly
     s.free_state(state)
     s.close()
 
