@@ -36,6 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--law", choices=LAWS, default="blankevoort")
     ap.add_argument("--max-iterations", type=int, default=100, help="maxIterations")
     ap.add_argument("--trajectory", action="append", choices=TRAJECTORIES)
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="another parameter")
     args = ap.parse_args(argv)
     from aclfiber import fmu as fmu_mod, stepping
     from aclfiber.prom import run_parameters
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         "axialLaw": LAWS[args.law],
         "particlesPerFiber": args.particles,
         "maxIterations": args.max_iterations,
+        **{k: float(v) for k, v in (p.split("=", 1) for p in args.param)},
     }
     for name in args.trajectory or TRAJECTORIES:
         poses = load_trajectory(spec, name).pose_vectors()
@@ -69,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             f"{name}: {args.law}, {args.particles} particles, {len(poses)} poses: "
             f"{sum(run.values) / (fibers * reached):.2f} iterations per fiber and pose, "
             f"{time.process_time() - t0:.1f} s CPU"
-            + (f"; REFUSED: {str(run.error).splitlines()[0]}" if run.error else ""),
+            + (f"; REFUSED: {run.error}" if run.error else ""),
             flush=True,
         )
     return 0
