@@ -6,11 +6,12 @@ SPECIMEN ?= data/specimens/human_lenhart2015
 BUILD    := build
 BUILD_SAN := build-sanitize
 
-.PHONY: setup fmu demo test sanitize bitcompare format format-check clean
+.PHONY: setup fmu demo test test-deps sanitize bitcompare format format-check clean
 
 setup: $(VENV)/.installed
 
 $(VENV)/.installed: python/pyproject.toml
+	PYTHON=$(PYTHON) bash buildscripts/system_deps.sh demo
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e "python[test]"
@@ -36,7 +37,11 @@ OPENSIM_TESTS = tests/python/test_opensim_peer.py tests/python/test_validate.py
 
 # Also: a bounded libFuzzer run of the C specimen parser (clang) and a PROM,
 # the FMI misuse paths and two threads under valgrind (memcheck, helgrind).
-test: format-check fmu sanitize
+# Debian's clang and valgrind (system_deps.sh installs them as root).
+test-deps:
+	PYTHON=$(PYTHON) bash buildscripts/system_deps.sh test
+
+test: test-deps format-check fmu sanitize
 	ctest --test-dir $(BUILD) --output-on-failure -j 2
 	ACL_REQUIRE_FMU=1 $(PYTEST) tests/python $(addprefix --ignore=,$(OPENSIM_TESTS))
 	ACL_REQUIRE_FMU=1 $(PYTEST) $(OPENSIM_TESTS)
@@ -84,11 +89,11 @@ C_SOURCES = $(wildcard fmu_src/*/*.c fmu_src/*/*.h tests/c/*.c tests/c/*.h tests
 PY_SOURCES = python tests/python buildscripts data/scripts
 
 format: setup
-	clang-format -i $(C_SOURCES)
+	$(VENV)/bin/clang-format -i $(C_SOURCES)
 	$(VENV)/bin/ruff format $(PY_SOURCES)
 
 format-check: setup
-	clang-format --dry-run --Werror $(C_SOURCES)
+	$(VENV)/bin/clang-format --dry-run --Werror $(C_SOURCES)
 	$(VENV)/bin/ruff format --check $(PY_SOURCES)
 	$(VENV)/bin/ruff check $(PY_SOURCES)
 

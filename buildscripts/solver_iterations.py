@@ -36,7 +36,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--law", choices=LAWS, default="blankevoort")
     ap.add_argument("--max-iterations", type=int, default=100, help="maxIterations")
     ap.add_argument("--trajectory", action="append", choices=TRAJECTORIES)
-    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="another parameter")
+    ap.add_argument(
+        "--param", action="append", default=[], metavar="NAME=VALUE", help="another parameter"
+    )
     args = ap.parse_args(argv)
     from aclfiber import fmu as fmu_mod, stepping
     from aclfiber.prom import run_parameters

@@ -13,6 +13,7 @@ skips the test, unless ACL_REQUIRE_FMU is set (`make test` sets it): then it
 fails."""
 
 import ctypes
+import importlib
 import os
 import shutil
 import subprocess
@@ -40,6 +41,26 @@ def missing(why):
     if os.environ.get("ACL_REQUIRE_FMU"):
         pytest.fail(why + "; ACL_REQUIRE_FMU is set")
     pytest.skip(why + "; set ACL_REQUIRE_FMU=1 to fail instead")
+
+
+def import_importer(module):
+    """A co-simulation importer of the test extra (ecospy, libcosimpy), else
+    :func:`missing`.  ecospy's native library needs libtbb.so.12 and carries
+    no search path for it: the runtime of the ``tbb`` wheel (in the test
+    extra, installed under the venv's lib/) is loaded first, so that the
+    dynamic loader finds the library by its soname without Debian's libtbb12."""
+    tbb = Path(sys.prefix) / "lib" / "libtbb.so.12"
+    if tbb.exists():
+        ctypes.CDLL(str(tbb), mode=ctypes.RTLD_GLOBAL)
+    try:
+        return importlib.import_module(module)
+    except ImportError as e:
+        missing(
+            f"{module} is not installed ({e}); it is in the test extra: "
+            "pip install -e 'python[test]' (make setup does)"
+        )
+    except OSError as e:  # the package is there, its native library cannot load
+        missing(f"{module} cannot load its native library: {e}")
 
 
 def require(*paths):

@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
 
-from fmus import DIST, FMU2, FMUS, KNEE2, RESTRAINTS, missing, require, run_cli
+from fmus import DIST, FMU2, FMUS, KNEE2, RESTRAINTS, import_importer, require, run_cli
 
 from aclfiber import couple, drawer, fmu as fmu_mod
 from aclfiber.trajectory import rot_x, rot_y
@@ -223,7 +223,7 @@ def test_ssp_connects_the_two_fmus(knee):
 
 
 def test_ssp_in_ecospy(jacobi_step_load):
-    ecospy = _import("ecospy")
+    ecospy = import_importer("ecospy")
     with ecospy.EcosSimulation(ssp_path=str(SSP), step_size=1e-3) as sim:
         assert sim.init(parameter_set="drawer"), ecospy.lib.EcosLib.get_last_error()
         for _ in range(1000):
@@ -239,7 +239,7 @@ def test_ssp_in_ecospy(jacobi_step_load):
 
 
 def test_ssp_in_libcosimpy(jacobi_step_load_tight, tmp_path):
-    _import("libcosimpy")
+    import_importer("libcosimpy")
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimObserver import CosimObserver
@@ -273,13 +273,6 @@ def test_fmpy_ssp_cannot_run_it():
 
     with pytest.raises(FMICallException):  # the step refused
         simulate_ssp(str(SSP), stop_time=0.01, step_size=1e-3)
-
-
-def _import(name):
-    try:
-        return __import__(name)
-    except (ImportError, OSError) as e:
-        missing(f"{name} cannot be imported: {e}")
 
 
 # ---------------------------------------------------------------------------

@@ -63,7 +63,7 @@ import importlib
 import numpy as np
 import pytest
 
-from fmus import FMU2, FMU3, SPECIMEN, missing, require
+from fmus import FMU2, FMU3, SPECIMEN, import_importer, require
 
 from aclfiber import fmu as fmu_mod, prom  # noqa: E402
 from aclfiber.specimen import load_specimen  # noqa: E402
@@ -73,19 +73,6 @@ H = 0.01  # s, the communication step (prom.DEFAULT_STEP)
 H_NS = 10_000_000  # the same in libcosim's nanoseconds
 RTOL = 1e-9
 INSTANCE = "acl"
-
-
-def import_importer(module):
-    try:
-        return importlib.import_module(module)
-    except ImportError as e:
-        missing(
-            f"{module} is not installed ({e}); it is in the test extra: "
-            "pip install -e 'python[test]' (make setup does)"
-        )
-    except OSError as e:  # the package is there, its native library cannot load
-        hint = " (Debian: apt-get install libtbb12)" if "libtbb" in str(e) else ""
-        missing(f"{module} cannot load its native library: {e}{hint}")
 
 
 @pytest.fixture(scope="module")
