@@ -156,6 +156,17 @@ def cmd_prom(args):
         from . import plots
 
         written += plots.plot_all(results, specimen, out, trajectory=trajectory)
+    if args.animate:
+        from . import animate
+
+        if not args.quiet:
+            print("drawing the animation ...", file=sys.stderr)
+        try:
+            written += animate.write_animation(
+                results, specimen, out / "ligament.gif", still=out / "ligament_peak.png"
+            )
+        except ValueError as e:
+            raise UsageError(f"--animate: {e}") from None
     sys.stdout.write(paths["txt"].read_text())
     if not args.quiet:
         print(f"wrote {len(written)} files to {out}", file=sys.stderr)
@@ -486,6 +497,12 @@ def make_parser():
         default=[],
         help="set an FMU parameter, e.g. --param stiffness=2e5 --param "
         "solver=implicit (repeatable; see 'aclfiber info FMU')",
+    )
+    pr.add_argument(
+        "--animate",
+        action="store_true",
+        help="also write ligament.gif, the fibers through the PROM coloured by tension, "
+        "and ligament_peak.png, its frame of the largest ACL force",
     )
     pr.add_argument(
         "--trajectory",
