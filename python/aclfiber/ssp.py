@@ -36,6 +36,11 @@ from .trajectory import POSE_INPUTS
 SSD = "http://ssp-standard.org/SSP1/SystemStructureDescription"
 SSC = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+# OMSimulator's vendor annotation (SSP 1.0, 2.6.2: ssc:Annotation of a type
+# naming the vendor): without a master named for the system, OMSimulator
+# cannot instantiate it ("[NewSystem] internal error"); other tools skip it.
+OMS = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+OMS_STEP = 1e-3  # s, the drawer's coupling step (aclfiber drawer, the Ecos and libcosim tests)
 FIXED_TIME = (1980, 1, 1, 0, 0, 0)
 
 LOAD = [f"tibia.{q}[{i}]" for q in "FM" for i in (1, 2, 3)]  # the ACL FMU's outputs
@@ -50,9 +55,30 @@ def _connectors(component, groups):
             ET.SubElement(c, f"{{{SSC}}}Real")
 
 
+def _oms_master(system):
+    """OMSimulator's fixed-step master for the system (its last child, as
+    the SSD schema orders a system's annotations)."""
+    note = ET.SubElement(
+        ET.SubElement(system, f"{{{SSD}}}Annotations"),
+        f"{{{SSC}}}Annotation",
+        type="org.openmodelica",
+    )
+    info = ET.SubElement(
+        ET.SubElement(note, f"{{{OMS}}}Annotations"), f"{{{OMS}}}SimulationInformation"
+    )
+    ET.SubElement(
+        info,
+        f"{{{OMS}}}FixedStepMaster",
+        description="oms-ma",
+        stepSize=repr(OMS_STEP),
+        absoluteTolerance="0.0001",
+        relativeTolerance="0.0001",
+    )
+
+
 def system_structure(acl_source, knee_source, flexion_deg, load_vector, stop_time=1.0):
     """SystemStructure.ssd as text."""
-    for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV)):
+    for prefix, uri in (("ssd", SSD), ("ssc", SSC), ("ssv", SSV), ("oms", OMS)):
         ET.register_namespace(prefix, uri)
     root = ET.Element(f"{{{SSD}}}SystemStructureDescription", version="1.0", name="ACLDrawer")
     system = ET.SubElement(
@@ -114,6 +140,7 @@ def system_structure(acl_source, knee_source, flexion_deg, load_vector, stop_tim
             endElement="knee",
             endConnector=into,
         )
+    _oms_master(system)
     ET.SubElement(root, f"{{{SSD}}}DefaultExperiment", startTime="0.0", stopTime=repr(stop_time))
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"

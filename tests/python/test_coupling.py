@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import zipfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ from fmpy.fmi1 import FMICallException
 
 from fmus import DIST, FMU2, FMUS, KNEE2, RESTRAINTS, import_importer, require, run_cli
 
-from aclfiber import couple, drawer, fmu as fmu_mod
+from aclfiber import couple, drawer, fmu as fmu_mod, ssp
 from aclfiber.trajectory import rot_x, rot_y
 
 SSP = DIST / "ACLDrawer.ssp"
@@ -220,6 +221,38 @@ def test_ssp_connects_the_two_fmus(knee):
     for a, b in (("knee", "acl"), ("acl", "knee")):
         assert f'startElement="{a}"' in ssd and f'endElement="{b}"' in ssd
     assert ssd.count("<ssd:Connection ") == 12 + 6
+
+
+def _ssd_tree():
+    from lxml import etree  # fmpy's dependency
+
+    with zipfile.ZipFile(SSP) as z:
+        return etree.fromstring(z.read("SystemStructure.ssd"))
+
+
+def test_ssp_validates_against_the_ssp_schemas(knee):
+    """SystemStructure.ssd against the SSP 1.0 schemas that fmpy ships
+    (fmpy/ssp/schema), vendor annotations included (xs:any, lax)."""
+    import fmpy
+    from lxml import etree
+
+    xsd = Path(fmpy.__file__).parent / "ssp" / "schema" / "SystemStructureDescription.xsd"
+    schema = etree.XMLSchema(etree.parse(str(xsd)))
+    tree = _ssd_tree()
+    assert schema.validate(tree), schema.error_log
+
+
+def test_ssp_names_omsimulator_master(knee):
+    """OMSimulator instantiates a system only with a master named in its
+    own annotation: a fixed-step master at the drawer's step."""
+    ns = {"ssd": ssp.SSD, "ssc": ssp.SSC, "oms": ssp.OMS}
+    master = _ssd_tree().find(
+        "ssd:System/ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/"
+        "oms:Annotations/oms:SimulationInformation/oms:FixedStepMaster",
+        ns,
+    )
+    assert master is not None
+    assert master.get("description") == "oms-ma" and float(master.get("stepSize")) == 1e-3
 
 
 def test_ssp_in_ecospy(jacobi_step_load):
