@@ -105,6 +105,14 @@ execute_process(COMMAND ${GENERATE_COMMAND} RESULT_VARIABLE rc)
 if(rc)
     message(FATAL_ERROR "generate.py failed for the specimen ${SPECIMEN}")
 endif()
+# The Python specimen parser generate.py uses: the clone's, or, for the
+# copy of the sources an installed package carries (aclfiber/source,
+# python/setup.py), that package's.
+if(EXISTS "${ACL_REPO}/python/aclfiber/specimen.py")
+    set(SPECIMEN_PARSER "${ACL_REPO}/python/aclfiber/specimen.py")
+else()
+    get_filename_component(SPECIMEN_PARSER "${ACL_REPO}/../specimen.py" ABSOLUTE)
+endif()
 # ... and at build time when the table, the generator or the specimen changed.
 # generate.py rewrites only files whose content changed, hence the stamp.
 add_custom_command(
@@ -113,7 +121,7 @@ add_custom_command(
     COMMAND ${GENERATE_COMMAND}
     COMMAND "${CMAKE_COMMAND}" -E touch "${GEN_DIR}/generate.stamp"
     DEPENDS "${CMAKE_CURRENT_SOURCE_DIR}/generate.py" "${CMAKE_CURRENT_SOURCE_DIR}/variables.py"
-            "${CORE_DIR}/acl_parameters.h" "${SPECIMEN_FILE}" "${ACL_REPO}/python/aclfiber/specimen.py"
+            "${CORE_DIR}/acl_parameters.h" "${SPECIMEN_FILE}" "${SPECIMEN_PARSER}"
     COMMENT "Generating model descriptions and acl_variables.h for ${SPECIMEN}"
     VERBATIM)
 add_custom_target(acl_generated DEPENDS "${GEN_DIR}/generate.stamp")

@@ -23,6 +23,9 @@ from pathlib import Path
 __all__ = [
     "BuildError",
     "repo_root",
+    "source_root",
+    "shipped",
+    "fmu_path",
     "default_specimen",
     "specimen_build_dir",
     "build_fmu",
@@ -44,8 +47,44 @@ def repo_root():
     return None
 
 
-def default_specimen():
+PACKAGE = Path(__file__).resolve().parent
+
+
+def source_root():
+    """Where buildscripts/, fmu_src/ and the default specimen are: the
+    repository, or the copy an installed package carries (aclfiber/source,
+    python/setup.py); None if neither is there."""
     root = repo_root()
+    if root is None and (PACKAGE / "source" / "buildscripts").is_dir():
+        root = PACKAGE / "source"
+    return root
+
+
+def shipped(name):
+    """A file of the default build, e.g. ``ACLKnee_fmi2.fmu``: the one an
+    installed package carries (aclfiber/fmus), else the repository's dist/
+    (``make fmu``).  FileNotFoundError names where it was looked for."""
+    places = [PACKAGE / "fmus" / name]
+    if repo_root() is not None:
+        places.append(repo_root() / "dist" / name)
+    for path in places:
+        if path.is_file():
+            return path
+    raise FileNotFoundError(
+        f"no {name}: not in the installed package ({places[0]})"
+        + (f" nor in {places[1]} (run 'make fmu' first)" if len(places) > 1 else "")
+    )
+
+
+def fmu_path(version=2):
+    """The ACLFiber FMU of the default specimen for FMI `version` (2 or 3) (:func:`shipped`)."""
+    if str(version) not in ("2", "3"):
+        raise ValueError(f"FMI version must be 2 or 3, got {version!r}")
+    return shipped(f"ACLFiber_fmi{version}.fmu")
+
+
+def default_specimen():
+    root = source_root()
     return None if root is None else root / "data" / "specimens" / "human_lenhart2015"
 
 
@@ -79,19 +118,21 @@ def _run(cmd, log, verbose):
 def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False):
     """Build both FMUs for a specimen; returns {2: path, 3: path} in out_dir.
 
-    out_dir defaults to the build folder's ``dist``."""
-    root = repo_root()
+    out_dir defaults to the build folder's ``dist``; the build folder, to
+    build/specimens/<name> of the repository, or of the current folder
+    where the package is installed away from one."""
+    root = source_root()
     if root is None:
         raise BuildError(
-            "cannot find the repository (buildscripts/) next to the aclfiber "
-            "package; build FMUs from a source checkout"
+            "cannot find the sources (buildscripts/) in the repository or the "
+            "installed aclfiber package; build FMUs from a source checkout"
         )
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found on PATH; it is needed to build FMUs")
     specimen_dir = Path(specimen_dir).resolve()
     if not specimen_dir.is_dir():
         raise FileNotFoundError(f"specimen folder not found: {specimen_dir}")
-    build_dir = Path(build_dir) if build_dir else specimen_build_dir(specimen_dir, root)
+    build_dir = Path(build_dir) if build_dir else specimen_build_dir(specimen_dir, repo_root())
     out_dir = Path(out_dir) if out_dir else build_dir / "dist"
     build_dir.mkdir(parents=True, exist_ok=True)
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -99,6 +99,16 @@ def _load_specimen(d):
         raise
 
 
+def _shipped_fmu(version):
+    """The default specimen's FMU of the default build, or None."""
+    from .build import fmu_path
+
+    try:
+        return fmu_path(version)
+    except FileNotFoundError:
+        return None
+
+
 def cmd_prom(args):
     from . import build, fmu as fmu_mod, prom
     from .trajectory import load_trajectory
@@ -128,6 +138,8 @@ def cmd_prom(args):
                 f"{len(specimen.fibers)}; run without --fmu to build a matching FMU, or "
                 f"'aclfiber build --specimen {specimen_dir}'"
             )
+    elif is_default and _shipped_fmu(args.fmi):
+        fmu_path = _shipped_fmu(args.fmi)  # make demo's, or the installed package's
     else:
         if not args.quiet:
             print(
@@ -174,18 +186,18 @@ def cmd_prom(args):
 
 
 def _dist_fmu(arg, name):
-    """An FMU given on the command line, or dist/<name> of the repository."""
-    from .build import repo_root
+    """An FMU given on the command line, or the default build's <name>
+    (the installed package's, or dist/ of the repository)."""
+    from .build import shipped
 
-    if arg:
-        path = Path(arg)
-    else:
-        repo = repo_root()
-        if repo is None:
-            raise UsageError(f"no repository found for dist/{name}: give its path")
-        path = repo / "dist" / name
+    if not arg:
+        try:
+            return shipped(name)
+        except FileNotFoundError as e:
+            raise UsageError(str(e)) from None
+    path = Path(arg)
     if not path.exists():
-        raise UsageError(f"FMU not found: {path}" + ("" if arg else " (run 'make fmu' first)"))
+        raise UsageError(f"FMU not found: {path}")
     return path
 
 

@@ -687,7 +687,7 @@ class FMU:
 
 
 def open_fmu(
-    path,
+    path=None,
     parameters=None,
     inputs=None,
     start_time=0.0,
@@ -697,8 +697,14 @@ def open_fmu(
 ):
     """Load, instantiate, set parameters and initial inputs, and initialize.
 
-    Returns an :class:`FMU` usable as a context manager; the instance is freed
-    on every path out of the ``with`` block (and here, if setup fails)."""
+    path: the FMU; None: the default specimen's FMI 2 FMU
+    (:func:`aclfiber.build.fmu_path`).  Returns an :class:`FMU` usable as a
+    context manager; the instance is freed on every path out of the
+    ``with`` block (and here, if setup fails)."""
+    if path is None:
+        from .build import fmu_path
+
+        path = fmu_path(2)
     fmu = FMU(path, instance_name=instance_name, logging_on=logging_on)
     try:
         fmu.set_parameters(parameters)
