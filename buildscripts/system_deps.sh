@@ -2,8 +2,9 @@
 # The Debian packages a make target needs that no Python wheel provides
 # (everything else comes from the package registry into .venv):
 #   system_deps.sh demo   python3-venv: a venv with pip (ensurepip)
-#   system_deps.sh test   also clang (the libFuzzer run, fuzz.sh) and
-#                         valgrind (valgrind_prom.sh, the bench's instruction count)
+#   system_deps.sh test   also clang (the libFuzzer run, fuzz.sh), valgrind
+#                         (valgrind_prom.sh, the bench's instruction count) and
+#                         unzip (Ecos, a test importer, unpacks FMUs with it)
 # Run as root, it installs what is missing with apt-get; otherwise it stops
 # with the apt-get line to run.  gcc, cmake and make are taken as given.
 set -euo pipefail
@@ -15,6 +16,7 @@ demo) ;;
 test)
     command -v clang >/dev/null || missing+=(clang)
     command -v valgrind >/dev/null || missing+=(valgrind)
+    command -v unzip >/dev/null || missing+=(unzip)
     ;;
 *)
     echo "usage: $0 demo|test" >&2

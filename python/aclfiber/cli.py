@@ -422,6 +422,63 @@ def cmd_stability(args):
     return EXIT_OK if failed == 0 else EXIT_FAILED
 
 
+def _counter(stream, what):
+    """done/total on stream: one updating line on a terminal, nothing otherwise."""
+    if not (hasattr(stream, "isatty") and stream.isatty()):
+        return None
+
+    def report(done, total):
+        stream.write(f"\r  {what} {done}/{total} ({int(100 * done / total):3d}%)")
+        if done == total:
+            stream.write("\n")
+        stream.flush()
+
+    return report
+
+
+def cmd_sweep(args):
+    from . import sweep
+
+    specimen_dir = _specimen_dir(args.specimen)
+    specimen = _load_specimen(specimen_dir)
+    fmu_path = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
+    study_path = Path(args.study)
+    if not study_path.is_file():
+        raise UsageError(f"study file not found: {study_path}")
+    try:
+        study = sweep.load_study(study_path, specimen)
+    except sweep.StudyError as e:
+        raise UsageError(str(e)) from None
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    say = _say(args.quiet)
+    where = (
+        "serially"
+        if args.serial
+        else (args.scheduler or f"on a LocalCluster of {args.workers} workers")
+    )
+    say(f"sweep {study.name}: {study.method}, {len(study.factors)} factors, {where} ...")
+    results = sweep.run_study(
+        study,
+        fmu_path,
+        specimen_dir,
+        workers=args.workers,
+        scheduler=args.scheduler,
+        serial=args.serial,
+        progress=None if args.quiet else _counter(sys.stderr, "sample"),
+    )
+    out = Path(args.out or Path("results") / "sweep" / study.name)
+    written = sweep.write_results(results, out, plot=not args.no_plots)
+    m = results.meta
+    say(
+        f"wrote {len(written)} files to {out}: {m['samples']} samples in {m['wall_s']:.1f} s wall "
+        f"({m['sample_cpu_s']:.1f} s CPU in the samples), {len(results.errors)} failed"
+    )
+    for k, e in results.errors:
+        print(f"aclfiber sweep: sample {k} failed: {e}", file=sys.stderr)
+    return EXIT_OK if not results.errors else EXIT_FAILED
+
+
 def cmd_validate(args):
     from . import build, validate
 
@@ -741,6 +798,35 @@ def make_parser():
         plots="skip the PNG figures",
     )
     va.set_defaults(func=cmd_validate)
+
+    sw = sub.add_parser(
+        "sweep",
+        help="a sensitivity or uncertainty study on Dask (Sobol' or Morris, SALib)",
+        description="Sample the factors of a study file (TOML; example: "
+        "data/studies/strand_stiffness.toml), run every sample as its own FMU instance in "
+        "a Dask task, write samples.csv (a row per sample, trajectory and pose), "
+        "indices.json (indices of each output's peak) and figures.  Exit 1 if a sample failed.",
+    )
+    sw.add_argument("study", metavar="STUDY", help="the study file (TOML)")
+    sw.add_argument(
+        "--specimen", metavar="DIR", help="specimen folder (default: the default specimen)"
+    )
+    sw.add_argument(
+        "--workers", type=int, default=2, help="LocalCluster worker processes (default 2)"
+    )
+    sw.add_argument(
+        "--scheduler", metavar="ADDRESS", help="run on an existing Dask cluster instead"
+    )
+    sw.add_argument(
+        "--serial", action="store_true", help="run the samples in this process, without Dask"
+    )
+    _run_options(
+        sw,
+        out="output folder (default results/sweep/<study name>)",
+        fmu="ACL FMU, FMI 2 (default: the default build's)",
+        plots="skip the PNG figures",
+    )
+    sw.set_defaults(func=cmd_sweep)
 
     bd = sub.add_parser(
         "build",

@@ -36,7 +36,7 @@ def _run(folder, target):
 def test_missing_packages_name_the_install_line(tmp_path):
     p = _run(_bin(tmp_path), "test")
     assert p.returncode == 1, p.stdout + p.stderr
-    assert "apt-get install -y -q clang valgrind" in p.stderr, p.stderr
+    assert "apt-get install -y -q clang valgrind unzip" in p.stderr, p.stderr
 
 
 def test_demo_needs_no_test_tools(tmp_path):
@@ -45,10 +45,11 @@ def test_demo_needs_no_test_tools(tmp_path):
 
 
 @pytest.mark.skipif(
-    not (shutil.which("clang") and shutil.which("valgrind")), reason="clang or valgrind absent"
+    not all(map(shutil.which, ("clang", "valgrind", "unzip"))),
+    reason="clang, valgrind or unzip absent",
 )
 def test_present_packages_pass(tmp_path):
-    p = _run(_bin(tmp_path, "clang", "valgrind"), "test")
+    p = _run(_bin(tmp_path, "clang", "valgrind", "unzip"), "test")
     assert p.returncode == 0, p.stdout + p.stderr
 
 
