@@ -23,38 +23,13 @@ import argparse
 import sys
 from pathlib import Path
 
+from .progress import Status
+
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 class UsageError(Exception):
     """A problem with what the user asked for (exit code 2)."""
-
-
-def _progress(stream):
-    """A pose counter on stream: one updating line on a terminal, else every 10 %."""
-    tty = hasattr(stream, "isatty") and stream.isatty()
-    state = {"last": -1}
-
-    def report(done, total, flexion):
-        pct = int(100 * done / total)
-        if tty:
-            stream.write(f"\r  pose {done}/{total} ({pct:3d}%)  flexion {flexion:7.2f} deg")
-            if done == total:
-                stream.write("\n")
-            stream.flush()
-        elif pct // 10 != state["last"] or done == total:
-            state["last"] = pct // 10
-            stream.write(f"  pose {done}/{total} ({pct}%)  flexion {flexion:.2f} deg\n")
-            stream.flush()
-
-    return report
-
-
-def _say(quiet):
-    """Progress lines on stderr, or nothing with --quiet."""
-    if quiet:
-        return lambda text: None
-    return lambda text: print(text, file=sys.stderr, flush=True)
 
 
 def _parse_params(items):
@@ -127,6 +102,7 @@ def cmd_prom(args):
         else (Path("results/prom") if is_default else Path("results/prom") / specimen.name)
     )
 
+    say = Status(args.quiet)
     if args.fmu:
         fmu_path = Path(args.fmu)
         if not fmu_path.exists():
@@ -141,22 +117,18 @@ def cmd_prom(args):
     elif is_default and _shipped_fmu(args.fmi):
         fmu_path = _shipped_fmu(args.fmi)  # make demo's, or the installed package's
     else:
-        if not args.quiet:
-            print(
-                f"building the FMI {args.fmi} FMU for {specimen.name} (reused if up to date) ...",
-                file=sys.stderr,
-            )
+        say.note(f"building the FMI {args.fmi} FMU for {specimen.name} (reused if up to date) ...")
         fmu_path = build.build_fmu(specimen_dir, fmi_version=args.fmi, jobs=args.jobs)
 
-    if not args.quiet:
-        print(f"PROM of {specimen.name} through {fmu_path}", file=sys.stderr)
-    progress = None if args.quiet else _progress(sys.stderr)
+    say.note(f"PROM of {specimen.name} through {fmu_path}")
     try:
         results = prom.run_prom(
             specimen_dir,
             fmu_path,
             params=params,
-            progress=progress,
+            progress=lambda done, total, flexion: say.count(
+                done, total, "pose", f"flexion {flexion:.1f} deg"
+            ),
             step=args.step,
             trajectory=trajectory.path,
         )
@@ -171,8 +143,7 @@ def cmd_prom(args):
     if args.animate:
         from . import animate
 
-        if not args.quiet:
-            print("drawing the animation ...", file=sys.stderr)
+        say("drawing the animation")
         try:
             written += animate.write_animation(
                 results, specimen, out / "ligament.gif", still=out / "ligament_peak.png"
@@ -180,8 +151,7 @@ def cmd_prom(args):
         except ValueError as e:
             raise UsageError(f"--animate: {e}") from None
     sys.stdout.write(paths["txt"].read_text())
-    if not args.quiet:
-        print(f"wrote {len(written)} files to {out}", file=sys.stderr)
+    say.note(f"wrote {len(written)} files to {out}")
     return EXIT_OK
 
 
@@ -218,13 +188,13 @@ def cmd_drawer(args):
     if not args.step > 0 or not args.time > 0:
         raise UsageError("--step and --time must be > 0")
     out = Path(args.out or "results/drawer")
-    say = _say(args.quiet)
+    say = Status(args.quiet)
     axis = drawer.anterior_axis(math.radians(args.flexion), drawer.coupled_rotation_table(knee))
-    say(f"drawer test, ACL intact ({args.scheme} coupling, step {1e3 * args.step:g} ms) ...")
+    say.note(f"drawer test, ACL intact ({args.scheme} coupling, step {1e3 * args.step:g} ms) ...")
     intact = drawer.drawer_test(
         knee, acl, args.flexion, args.load, args.scheme, args.step, args.time
     )
-    say("drawer test, ACL removed ...")
+    say.note("drawer test, ACL removed ...")
     removed = drawer.drawer_test(
         knee, None, args.flexion, args.load, args.scheme, args.step, args.time
     )
@@ -233,20 +203,20 @@ def cmd_drawer(args):
     sys.stdout.write(drawer.summary_text(summary))
     failed = [r.failure for r in (intact, removed) if not r.ok]
     if args.stability:
-        say("largest stable step of each coupling scheme (this takes a few minutes) ...")
+        say.note("largest stable step of each coupling scheme (this takes a few minutes) ...")
         table = drawer.stable_steps(
             knee,
             acl,
             flexion_deg=args.flexion,
             load_n=args.load,
             stop_time=args.time,
-            progress=None if args.quiet else say,
+            progress=say,
         )
         (out / "stable_steps.json").write_text(json.dumps(table, indent=2) + "\n")
         (out / "stable_steps.txt").write_text(drawer.stable_steps_text(table))
         written += [out / "stable_steps.json", out / "stable_steps.txt"]
         sys.stdout.write(drawer.stable_steps_text(table))
-    say(f"wrote {len(written)} files to {out}")
+    say.note(f"wrote {len(written)} files to {out}")
     if failed:
         print("aclfiber drawer: a run did not complete: " + "; ".join(failed), file=sys.stderr)
         return EXIT_FAILED
@@ -264,8 +234,8 @@ def _drawer_jam(args, knee, acl):
     if not args.step > 0:
         raise UsageError("--step must be > 0")
     out = Path(args.out or "results/drawer-jam")
-    say = _say(args.quiet)
-    say(
+    say = Status(args.quiet)
+    say.note(
         f"JAM anterior laxity scene, intact and ACL-deficient ({args.scheme} coupling, "
         f"step {1e3 * args.step:g} ms) ..."
     )
@@ -273,7 +243,7 @@ def _drawer_jam(args, knee, acl):
     summary = jam_drawer.summarize(scene, knee, machine=machine())
     written = jam_drawer.write_results(out, scene, summary, plot=not args.no_plots)
     sys.stdout.write(jam_drawer.summary_text(summary))
-    say(f"wrote {len(written)} files to {out}")
+    say.note(f"wrote {len(written)} files to {out}")
     failed = [o["failure"] for o in scene["ours"].values() if not o["completed"]]
     if failed:
         print(
@@ -341,12 +311,12 @@ def cmd_bench(args):
 
     fmu_path = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
     specimen_dir = _specimen_dir(None)
-    say = _say(args.quiet)
+    say = Status(args.quiet)
     if args.instructions:
         return _bench_instructions(args, fmu_path, specimen_dir, say)
     if args.trajectory or args.particles is not None or args.poses is not None:
         raise UsageError("--trajectory, --particles and --poses apply to --instructions only")
-    say(
+    say.note(
         f"solver benchmark ({'quick' if args.quick else 'full'}) of {fmu_path} on "
         f"{specimen_dir.name} ..."
     )
@@ -354,7 +324,7 @@ def cmd_bench(args):
     out = Path(args.out or ("results/bench-quick" if args.quick else "results/bench"))
     written = bench_report.write_outputs(doc, out, plot=not args.no_plots)
     sys.stdout.write(bench_report.summary_markdown(doc))
-    say(
+    say.note(
         f"wrote {len(written)} files to {out} "
         f"({doc['metadata']['runs']} runs, {doc['metadata']['bench_wall_s']:.0f} s)"
     )
@@ -395,7 +365,7 @@ def _bench_instructions(args, fmu_path, specimen_dir, say):
     )
     (out / "instructions.md").write_text(text)
     sys.stdout.write(text)
-    say(f"wrote instructions.json and instructions.md to {out}")
+    say.note(f"wrote instructions.json and instructions.md to {out}")
     return EXIT_FAILED if rec["failed"] else EXIT_OK
 
 
@@ -403,7 +373,7 @@ def cmd_stability(args):
     from . import stability
 
     fmu_path = _dist_fmu(args.fmu, "ACLFiber_fmi2.fmu")
-    say = _say(args.quiet)
+    say = Status(args.quiet)
     doc = stability.run_envelope(
         fmu_path,
         quick=args.quick,
@@ -415,25 +385,11 @@ def cmd_stability(args):
     written = stability.write_outputs(doc, out)
     sys.stdout.write(stability.summary_markdown(doc))
     failed = sum(len(e["failed"]) for e in doc["summary"].values())
-    say(
+    say.note(
         f"wrote {', '.join(str(p) for p in written)} ({doc['metadata']['cases']} cases, "
         f"{doc['metadata']['wall_s']:.0f} s, {failed} failed)"
     )
     return EXIT_OK if failed == 0 else EXIT_FAILED
-
-
-def _counter(stream, what):
-    """done/total on stream: one updating line on a terminal, nothing otherwise."""
-    if not (hasattr(stream, "isatty") and stream.isatty()):
-        return None
-
-    def report(done, total):
-        stream.write(f"\r  {what} {done}/{total} ({int(100 * done / total):3d}%)")
-        if done == total:
-            stream.write("\n")
-        stream.flush()
-
-    return report
 
 
 def cmd_sweep(args):
@@ -451,13 +407,13 @@ def cmd_sweep(args):
         raise UsageError(str(e)) from None
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    say = _say(args.quiet)
+    say = Status(args.quiet)
     where = (
         "serially"
         if args.serial
         else (args.scheduler or f"on a LocalCluster of {args.workers} workers")
     )
-    say(f"sweep {study.name}: {study.method}, {len(study.factors)} factors, {where} ...")
+    say.note(f"sweep {study.name}: {study.method}, {len(study.factors)} factors, {where} ...")
     results = sweep.run_study(
         study,
         fmu_path,
@@ -465,12 +421,12 @@ def cmd_sweep(args):
         workers=args.workers,
         scheduler=args.scheduler,
         serial=args.serial,
-        progress=None if args.quiet else _counter(sys.stderr, "sample"),
+        progress=lambda done, total: say.count(done, total, "sample"),
     )
     out = Path(args.out or Path("results") / "sweep" / study.name)
     written = sweep.write_results(results, out, plot=not args.no_plots)
     m = results.meta
-    say(
+    say.note(
         f"wrote {len(written)} files to {out}: {m['samples']} samples in {m['wall_s']:.1f} s wall "
         f"({m['sample_cpu_s']:.1f} s CPU in the samples), {len(results.errors)} failed"
     )
@@ -499,13 +455,13 @@ def cmd_validate(args):
     )
     if pig_dir is None or not pig_dir.is_dir():
         raise UsageError(f"pig specimen folder not found: {pig_dir}")
-    say = _say(args.quiet)
+    say = Status(args.quiet)
     if args.pig_fmu:
         pig_fmu = Path(args.pig_fmu)
         if not pig_fmu.exists():
             raise UsageError(f"FMU not found: {pig_fmu}")
     else:
-        say(f"building the FMI 2 FMU for {pig_dir.name} (reused if up to date) ...")
+        say.note(f"building the FMI 2 FMU for {pig_dir.name} (reused if up to date) ...")
         pig_fmu = build.build_fmu(pig_dir, fmi_version=2, jobs=args.jobs)
     doc = validate.run_validation(
         fmu_path, specimen_dir, pig_dir, pig_fmu, quick=args.quick, progress=say
@@ -513,7 +469,7 @@ def cmd_validate(args):
     out = Path(args.out or ("results/validate-quick" if args.quick else "results/validate"))
     written = validate.write_outputs(doc, out, plot=not args.no_plots)
     failed = [c["check"] for c in doc["pig"]["checks"] if not c["pass"]]
-    say(
+    say.note(
         f"wrote {len(written)} files to {out} ({doc['metadata']['wall_s']:.0f} s); "
         f"Martelli checks: {len(doc['pig']['checks']) - len(failed)} of "
         f"{len(doc['pig']['checks'])} pass" + (f" (failed: {', '.join(failed)})" if failed else "")

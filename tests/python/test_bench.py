@@ -174,7 +174,9 @@ def test_files(quick):
     ):
         assert heading in md
     assert "| target |" in proc.stdout  # the summary table on stdout
-    assert "reference" in proc.stderr  # progress on stderr
+    assert (
+        "wrote" in proc.stderr and "reference" not in proc.stderr
+    )  # the summary; no progress off a terminal
 
 
 def test_targets(quick):
@@ -255,7 +257,7 @@ def test_instruction_count(counted):
     assert rec["instructions_per_fiber_pose"] == pytest.approx(rec["instructions"] / (12 * 2))
     # at least the converged check for every fiber and pose
     assert rec["iterations"] >= 12 * 2
-    assert "per fiber and pose" in proc.stdout and "pose 2/2" in proc.stderr
+    assert "per fiber and pose" in proc.stdout and "wrote instructions.json" in proc.stderr
 
 
 def test_instructions_do_not_count_python(quick):

@@ -333,7 +333,7 @@ def test_cli_prom(tmp_path):
     out = tmp_path / "o"
     r = run_cli("prom", "--fmu", FMU2, "--out", out, "--no-plots")
     assert r.returncode == 0, r.stderr
-    assert "pose" in r.stderr  # progress
+    assert "wrote" in r.stderr and "\r" not in r.stderr  # the summary; no progress off a terminal
     for name in ("prom.csv", "summary.json", "summary.txt"):
         assert (out / name).is_file(), name
     assert "resultant force" in r.stdout

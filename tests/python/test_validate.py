@@ -58,7 +58,7 @@ def out(tmp_path_factory):
     folder = tmp_path_factory.mktemp("validate")
     proc = run_cli("validate", "--quick", "--out", folder, timeout=900)
     assert proc.returncode == 0, proc.stderr[-3000:]
-    assert "pose" in proc.stderr  # progress shown
+    assert "wrote" in proc.stderr  # the summary line
     return folder
 
 
