@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import math
 import tempfile
 import time
@@ -390,8 +391,14 @@ def run_study(
 
         cluster = None
         if scheduler is None:
+            # silence_logs: the workers' heartbeat errors when the cluster
+            # shuts down are noise; a task's own error reaches fut.result()
             cluster = LocalCluster(
-                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None
+                n_workers=workers,
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
+                silence_logs=logging.CRITICAL,
             )
         try:
             with Client(scheduler or cluster) as client:
