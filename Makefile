@@ -97,5 +97,12 @@ format-check: setup
 	$(VENV)/bin/ruff format --check $(PY_SOURCES)
 	$(VENV)/bin/ruff check $(PY_SOURCES)
 
+# What the build and the commands made; the committed reports under
+# results/ (bench/, stability/: the full runs the docs quote) stay.
+KEPT_RESULTS = results/bench/summary.md results/bench/work_precision.json \
+               results/stability/summary.md results/stability/envelope.json \
+               results/stability/combined/summary.md results/stability/combined/envelope.json
 clean:
-	rm -rf $(BUILD) $(BUILD_SAN) build-fuzz dist results
+	rm -rf $(BUILD) $(BUILD_SAN) build-fuzz dist python/build
+	find results -mindepth 1 -type f $(foreach f,$(KEPT_RESULTS),! -path $(f)) -delete 2>/dev/null || true
+	find results -mindepth 1 -type d -empty -delete 2>/dev/null || true

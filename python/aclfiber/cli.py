@@ -295,15 +295,39 @@ def cmd_info(args):
         print(f"\n{causality}s ({len(rows)}):")
         w = max(len(n) for n in rows["name"])
         for r in rows:
-            shape = f"[{r['shape']}]" if r["shape"] else ""
-            start = f" = {r['start']}" if r["start"] != "" else ""
-            unit = f" {r['unit']}" if r["unit"] else ""
-            typ = f"{r['type']}{shape}"
-            print(
-                f"  {r['name']:<{w}}  {typ:<14}{start}{unit}"
-                + (f"  -- {r['description']}" if r["description"] else "")
-            )
+            print("  " + _info_line(r, w))
     return EXIT_OK
+
+
+def _g(text):
+    try:
+        return f"{float(text):g}"
+    except ValueError:
+        return text
+
+
+def _info_line(r, w):
+    """One variable of `aclfiber info`: name, type, start (an enumeration's
+    by name), the unit in brackets, the accepted range, the description."""
+    choices = dict(c.split("=", 1) for c in r["choices"].split(",")) if r["choices"] else {}
+    start = r["start"]
+    if start != "" and choices:
+        start = f"{choices.get(start, '?')} ({start})"
+    typ = r["type"] + (f"[{r['shape']}]" if r["shape"] else "")
+    text = f"{r['name']:<{w}}  {typ:<14}"
+    if start != "":
+        text += f" = {start}"
+    if r["unit"]:
+        text += f"  [{r['unit']}]"
+    if choices:
+        text += "  one of " + ", ".join(f"{n} ({v})" for v, n in choices.items())
+    elif r["min"] and r["max"]:
+        text += f"  range [{_g(r['min'])}, {_g(r['max'])}]"
+    elif r["max"]:  # an open lower bound has no min in the model description
+        text += f"  at most {_g(r['max'])}"
+    elif r["min"]:
+        text += f"  at least {_g(r['min'])}"
+    return text + (f"  -- {r['description']}" if r["description"] else "")
 
 
 def cmd_bench(args):
@@ -494,6 +518,9 @@ def make_parser():
         "1996) and report the passive range of motion.",
         epilog="Exit codes: 0 ok, 1 FMU or build failure, 2 wrong input.",
     )
+    from . import __version__
+
+    p.add_argument("--version", action="version", version=f"aclfiber {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
 

@@ -163,13 +163,16 @@ def variables(path_or_md):
     """All model variables as a structured array, one row per variable.
 
     Fields: name, causality, variability, type, shape (e.g. "12" or "3x3", ""
-    for scalars), unit, start, description.
+    for scalars), unit, start, min, max ("" where the model description
+    gives none), choices (an enumeration's "value=name" items, comma
+    separated), description.
     """
     md = path_or_md if hasattr(path_or_md, "modelVariables") else read_description(path_or_md)
     rows = []
     for v in md.modelVariables:
         unit = v.unit or (v.declaredType.unit if v.declaredType is not None else None)
         shape = "x".join(map(str, _dims(md, v)))
+        items = getattr(v.declaredType, "items", None) or []
         rows.append(
             (
                 v.name,
@@ -179,6 +182,9 @@ def variables(path_or_md):
                 shape,
                 unit or "",
                 "" if v.start is None else str(v.start),
+                "" if v.min is None else str(v.min),
+                "" if v.max is None else str(v.max),
+                ",".join(f"{i.value}={i.name}" for i in items),
                 v.description or "",
             )
         )
@@ -191,6 +197,9 @@ def variables(path_or_md):
         ("shape", "U16"),
         ("unit", "U16"),
         ("start", "U256"),
+        ("min", "U32"),
+        ("max", "U32"),
+        ("choices", "U256"),
         ("description", f"U{max(width, 1)}"),
     ]
     return np.array(rows, dtype=dtype)

@@ -286,11 +286,45 @@ def test_cli_missing_specimen(tmp_path):
     assert "Traceback" not in r.stderr
 
 
+def test_cli_version():
+    from aclfiber import __version__
+
+    r = run_cli("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"aclfiber {__version__}", r.stdout
+
+
 def test_cli_info():
     require()
     r = run_cli("info", FMU3)
     assert r.returncode == 0, r.stderr
     assert "fiber.force" in r.stdout and "stiffness" in r.stdout and "FMI 3" in r.stdout
+
+
+def test_cli_info_names_enumerations_units_and_ranges():
+    """Each parameter's line against the model description read by fmpy:
+    an enumeration's start by name and its choices, the unit in brackets
+    apart from the value, the min and max."""
+    from fmpy import read_model_description
+
+    require()
+    r = run_cli("info", FMU2)
+    assert r.returncode == 0, r.stderr
+    lines = {line.split()[0]: line for line in r.stdout.splitlines() if line.startswith("  ")}
+    for v in read_model_description(str(FMU2)).modelVariables:
+        if v.causality != "parameter":
+            continue
+        line = lines[v.name]
+        if v.unit:
+            assert f"= {v.start}  [{v.unit}]" in line, line
+        items = getattr(v.declaredType, "items", None)
+        if items:  # the choices are the range
+            start = next(i.name for i in items if i.value == str(v.start))
+            assert f"= {start} ({v.start})" in line, line
+            assert all(f"{i.name} ({i.value})" in line for i in items), line
+        elif v.min is not None and v.max is not None:
+            assert f"range [{float(v.min):g}, {float(v.max):g}]" in line, line
+        elif v.max is not None:
+            assert f"at most {float(v.max):g}" in line, line
 
 
 def test_cli_fiber_count_mismatch(tmp_path, specimen):
