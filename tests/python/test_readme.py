@@ -3,6 +3,7 @@ what it says, docs/variables.md is the page generated from
 buildscripts/variables.py, and every relative link of the README and of the
 docs pages resolves, with every docs page reachable from an index."""
 
+import os
 import re
 import subprocess
 import sys
@@ -43,6 +44,37 @@ def test_python_example_runs(tmp_path):
     )
     first = out.stdout.splitlines()[0]
     assert first == "0 deg: ACL force on the tibia [-3.73  5.4   1.87] N", out.stdout
+
+
+def test_own_specimen_tutorial_runs(tmp_path):
+    """docs/own-specimen.md's block writes a specimen and a trajectory that
+    both readers' Python side loads, and prints what the page says."""
+    page = (DOCS / "own-specimen.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+    )
+    assert out.stdout.strip() == "4 fibers, 31 poses", out.stdout
+    assert (tmp_path / "my_knee" / "specimen.txt").is_file()
+
+
+def test_other_tools_fmpy_block_runs():
+    """docs/other-tools.md's fmpy block (run where it says: the repository)
+    prints the peak it states."""
+    require(FMU2)
+    page = (DOCS / "other-tools.md").read_text(encoding="utf-8")
+    code = re.search(r"```python\n(.*?)```", page, re.S).group(1)
+    env = {**os.environ, "PYTHONPATH": str(REPO / "python")}
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, env=env, check=True
+    )
+    assert out.stdout.strip() == "peak ACL force 157.2 N", out.stdout
 
 
 def _pages():
