@@ -165,6 +165,7 @@ def run_prom(
         "fmi_version": fmi_version,
         "model_name": md.modelName,
         "parameters": parameters,
+        "parameter_choices": _choice_names(md, parameters),
         "parameters_set": {k: str(v) for k, v in params.items()},
         "poses": n,
         "loop_cpu_s": loop_cpu,
@@ -244,7 +245,15 @@ def summarize(results, specimen=None):
     for i, name in enumerate(names, start=1):
         force = results[f"fiber[{i}].force"]
         peak, k = _argext(force, np.argmax)
-        entry = {"index": i, "peak_force_N": peak, "peak_at_flexion_deg": float(flex[k])}
+        # a fiber never in tension has no angle of peak force (its largest is
+        # the mN compression of a buckled fiber, or 0)
+        taut = bool(peak > 0.0)
+        entry = {
+            "index": i,
+            "peak_force_N": peak,
+            "peak_at_flexion_deg": float(flex[k]) if taut else None,
+            "never_taut": not taut,
+        }
         for q, unit in (("length", "m"), ("chord", "m"), ("strain", "1")):
             col = f"fiber[{i}].{q}"
             if col in results.dtype.names:
@@ -301,6 +310,7 @@ def summarize(results, specimen=None):
         "(set pose, doStep, read outputs); initialization excluded",
     }
     summary["parameters"] = meta.get("parameters", {})
+    summary["parameter_choices"] = meta.get("parameter_choices", {})
     return summary
 
 
@@ -308,6 +318,16 @@ def _fmt(x, scale=1.0, digits=4):
     if x is None:
         return "-"
     return f"{x * scale:.{digits}g}"
+
+
+def _choice_names(md, parameters):
+    """{name: its value's name} of the enumeration parameters."""
+    out = {}
+    for v in md.modelVariables:
+        items = getattr(v.declaredType, "items", None)
+        if items and v.name in parameters:
+            out[v.name] = next((i.name for i in items if i.value == str(parameters[v.name])), "?")
+    return out
 
 
 def summary_text(summary):
@@ -323,16 +343,21 @@ def summary_text(summary):
         f"{'chord (mm)':>17} {'strain':>17}",
     ]
 
-    def span(e, key, scale):
+    def span(e, key, scale, digits=2):
         if key not in e:
             return "-"
-        return f"{e[key]['min'] * scale:7.2f} .. {e[key]['max'] * scale:7.2f}"
+        return f"{e[key]['min'] * scale:7.{digits}f} .. {e[key]['max'] * scale:7.{digits}f}"
 
     for name, e in s["fibers"].items():
+        peak = (
+            f"{'never taut':>21}"
+            if e.get("never_taut")
+            else f"{e['peak_force_N']:11.3f} {e['peak_at_flexion_deg']:9.1f}"
+        )
         lines.append(
-            f"{name:<{w}} {e['peak_force_N']:11.3f} {e['peak_at_flexion_deg']:9.1f} "
+            f"{name:<{w}} {peak} "
             f"{span(e, 'length_m', 1e3):>17} {span(e, 'chord_m', 1e3):>17} "
-            f"{span(e, 'strain_1', 1):>17}"
+            f"{span(e, 'strain_1', 1, 4):>17}"
         )
     lines.append("")
     if "ligament_force_N" in s:
@@ -377,7 +402,11 @@ def summary_text(summary):
         lines.append("")
         lines.append("parameters (read back from the FMU):")
         w = max(len(k) for k in s["parameters"])
-        lines += [f"  {k:<{w}}  {v}" for k, v in s["parameters"].items()]
+        names = s.get("parameter_choices", {})
+        lines += [
+            f"  {k:<{w}}  {names[k]} ({v})" if k in names else f"  {k:<{w}}  {v}"
+            for k, v in s["parameters"].items()
+        ]
     return "\n".join(lines) + "\n"
 
 

@@ -219,6 +219,25 @@ def test_summary(written, prom2, specimen):
     assert specimen.name in txt and "resultant force" in txt
 
 
+def test_summary_text_of_a_slack_fiber_and_the_enumerations(prom2, specimen):
+    """A fiber never in tension (here fiber 1 made a buckled slack fiber in
+    mN compression throughout) is "never taut", with no angle of peak;
+    strains have 4 decimals; enumeration parameters read by name."""
+    r = prom2.copy()
+    r["fiber[1].force"] = -1e-3
+    s = prom.summarize(r, specimen)
+    first = s["fibers"][specimen.fibers[0].name]
+    assert first["never_taut"] and first["peak_at_flexion_deg"] is None
+    assert not any(e["never_taut"] for e in list(s["fibers"].values())[1:])
+    lines = prom.summary_text(s).splitlines()
+    row = next(line for line in lines if line.startswith(specimen.fibers[0].name + " "))
+    assert "never taut" in row, row
+    e = first["strain_1"]
+    assert f"{e['min']:.4f} .. " in row and f"{e['max']:.4f}" in row, row
+    assert any(line.split()[:2] == ["solver", "quasistatic"] for line in lines)
+    assert any(line.split()[:2] == ["axialLaw", "blankevoort"] for line in lines)
+
+
 def test_figures(written):
     out, _, figs = written
     expected = {
