@@ -6,14 +6,21 @@ SPECIMEN ?= data/specimens/human_lenhart2015
 BUILD    := build
 BUILD_SAN := build-sanitize
 
-.PHONY: setup fmu demo test test-deps sanitize bitcompare format format-check clean
+.PHONY: setup setup-test fmu demo check test test-deps sanitize bitcompare format format-check clean
 
+# The runtime packages (make demo), then the test tools on top (make check,
+# make test: pytest, the importers, OpenSim, ruff, clang-format).
 setup: $(VENV)/.installed
+setup-test: $(VENV)/.installed-test
 
 $(VENV)/.installed: python/pyproject.toml
 	PYTHON=$(PYTHON) bash buildscripts/system_deps.sh demo
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e python
+	touch $@
+
+$(VENV)/.installed-test: $(VENV)/.installed
 	$(PY) -m pip install --quiet -e "python[test]"
 	touch $@
 
@@ -41,6 +48,16 @@ OPENSIM_TESTS = tests/python/test_opensim_peer.py tests/python/test_validate.py
 test-deps:
 	PYTHON=$(PYTHON) bash buildscripts/system_deps.sh test
 
+# The edit-test loop (a few minutes): the C unit tests and the Python tests
+# but the long ones, which make test runs: the benchmark, the stability
+# envelope, the slack-fiber convergence, the call bounds, the FMI fuzzer,
+# the wheel, the sweep, the source-FMU compile, IPOPT, JAM's scene, OpenSim.
+CHECK_SKIP = bench stability slack_fibers adversarial fmi_fuzz wheel sweep source_fmu \
+             reference jam_drawer opensim_peer validate
+check: setup-test fmu
+	ctest --test-dir $(BUILD) --output-on-failure -j 2
+	ACL_REQUIRE_FMU=1 $(PYTEST) tests/python $(foreach t,$(CHECK_SKIP),--ignore=tests/python/test_$(t).py)
+
 test: test-deps format-check fmu sanitize
 	ctest --test-dir $(BUILD) --output-on-failure -j 2
 	ACL_REQUIRE_FMU=1 $(PYTEST) tests/python $(addprefix --ignore=,$(OPENSIM_TESTS))
@@ -60,7 +77,7 @@ SAN_PRELOAD = $(shell gcc -print-file-name=libasan.so):$(shell gcc -print-file-n
 # stage's 340 s on the 2-core VM, under load).
 SAN_SKIP = not rebuild_from_sources and not state_of_another_fmu
 
-sanitize: setup
+sanitize: setup-test
 	cmake -S buildscripts -B $(BUILD_SAN) -DPython3_EXECUTABLE=$(abspath $(PY)) \
 	      -DSPECIMEN=$(abspath $(SPECIMEN)) -DCMAKE_BUILD_TYPE=Debug -DACL_SANITIZE=ON \
 	      -DFMU_OUTPUT_DIR=$(abspath $(BUILD_SAN))/dist
@@ -88,11 +105,11 @@ bitcompare: setup
 C_SOURCES = $(wildcard fmu_src/*/*.c fmu_src/*/*.h tests/c/*.c tests/c/*.h tests/fuzz/*.c)
 PY_SOURCES = python tests/python buildscripts data/scripts
 
-format: setup
+format: setup-test
 	$(VENV)/bin/clang-format -i $(C_SOURCES)
 	$(VENV)/bin/ruff format $(PY_SOURCES)
 
-format-check: setup
+format-check: setup-test
 	$(VENV)/bin/clang-format --dry-run --Werror $(C_SOURCES)
 	$(VENV)/bin/ruff format --check $(PY_SOURCES)
 	$(VENV)/bin/ruff check $(PY_SOURCES)
