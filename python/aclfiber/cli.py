@@ -516,7 +516,8 @@ def make_parser():
         prog="aclfiber",
         description="Drive the ACLFiber FMU (fiber model of the ACL after Martelli et al. "
         "1996) and report the passive range of motion.",
-        epilog="Exit codes: 0 ok, 1 FMU or build failure, 2 wrong input.",
+        epilog="Exit codes: 0 done; 1 the model refused (a step, with the FMU's reason) or a "
+        "build failed; 2 the input is wrong (arguments, files, a parameter value the FMU refuses).",
     )
     from . import __version__
 
@@ -856,6 +857,12 @@ def main(argv=None):
         print(f"aclfiber {args.command}: error: {e}", file=sys.stderr)
         return EXIT_USAGE
     except fmu_mod.FMUError as e:
+        if e.refused_parameter:
+            print(
+                f"aclfiber {args.command}: error: the FMU refused a parameter: {e.refused_parameter}",
+                file=sys.stderr,
+            )
+            return EXIT_USAGE
         print(f"aclfiber {args.command}: FMU error: {e}", file=sys.stderr)
         return EXIT_FAILED
     except build.BuildError as e:

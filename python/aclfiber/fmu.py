@@ -75,6 +75,17 @@ class FMUError(RuntimeError):
             text += "\nFMU log:\n" + "\n".join("  " + m for m in self.messages[-20:])
         super().__init__(text)
 
+    @property
+    def refused_parameter(self):
+        """The FMU's reason when it refused a parameter value (its log line
+        "...: invalid parameter: REASON"), else None: a wrong input, not a
+        failure of the model."""
+        for m in reversed(self.messages):
+            head, sep, reason = m.partition("invalid parameter: ")
+            if sep:
+                return reason.strip()
+        return None
+
 
 # --------------------------------------------------------------------------
 # Model description

@@ -364,21 +364,23 @@ def test_cli_fiber_count_mismatch(tmp_path, specimen):
     assert "Traceback" not in r.stderr
 
 
-def test_cli_fmu_error_status(tmp_path):
+def test_cli_exit_codes(tmp_path):
+    """2 for a parameter value the FMU refuses (a wrong input, with the
+    FMU's reason), 1 where the model refuses a step (its reason too)."""
     require()
-    r = run_cli(
-        "prom",
-        "--fmu",
-        FMU2,
-        "--out",
-        tmp_path / "o",
-        "--no-plots",
-        "-q",
-        "--param",
-        "particlesPerFiber=1",
-    )
+    common = ["prom", "--fmu", FMU2, "--no-plots", "-q"]
+    r = run_cli(*common, "--out", tmp_path / "a", "--param", "stiffness=-5")
+    assert r.returncode == 2, r.stderr
+    assert "refused a parameter: parameter stiffness = -5 is outside the accepted range" in r.stderr
+    r = run_cli(*common, "--out", tmp_path / "b", "--param", "particlesPerFiber=1")
+    assert r.returncode == 2 and "particlesPerFiber = 1" in r.stderr, r.stderr
+    r = run_cli(*common, "--out", tmp_path / "c", "--param", "maxIterations=1")
     assert r.returncode == 1, r.stderr
-    assert "FMU error" in r.stderr and "Traceback" not in r.stderr
+    assert (
+        "FMU error" in r.stderr
+        and "Newton did not converge" in r.stderr
+        and "Traceback" not in r.stderr
+    )
 
 
 def test_cli_prom(tmp_path):
