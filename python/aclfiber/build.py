@@ -93,8 +93,12 @@ def _safe(name):
 
 
 def specimen_build_dir(specimen_dir, root=None):
+    """build/specimens/<name>: the folder's name, or a file's (its folder's
+    for a specimen.txt)."""
     root = Path(root or repo_root() or ".")
-    return root / "build" / "specimens" / _safe(Path(specimen_dir).resolve().name)
+    path = Path(specimen_dir).resolve()
+    name = path.parent.name if path.is_file() and path.name == "specimen.txt" else path.name
+    return root / "build" / "specimens" / _safe(name)
 
 
 def _run(cmd, log, verbose):
@@ -129,9 +133,9 @@ def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False
         )
     if shutil.which("cmake") is None:
         raise BuildError("cmake not found on PATH; it is needed to build FMUs")
-    specimen_dir = Path(specimen_dir).resolve()
-    if not specimen_dir.is_dir():
-        raise FileNotFoundError(f"specimen folder not found: {specimen_dir}")
+    specimen_dir = Path(specimen_dir).resolve()  # a folder (its specimen.txt) or a file
+    if not specimen_dir.exists():
+        raise FileNotFoundError(f"specimen folder or file not found: {specimen_dir}")
     build_dir = Path(build_dir) if build_dir else specimen_build_dir(specimen_dir, repo_root())
     out_dir = Path(out_dir) if out_dir else build_dir / "dist"
     build_dir.mkdir(parents=True, exist_ok=True)

@@ -55,9 +55,9 @@ def _specimen_dir(arg):
     else:
         d = Path(arg)
     if not d.exists():
-        raise UsageError(f"specimen folder not found: {d}")
-    if not d.is_dir():
-        raise UsageError(f"specimen must be a folder: {d}")
+        raise UsageError(f"specimen folder or file not found: {d}")
+    if not (d.is_dir() or d.is_file()):
+        raise UsageError(f"specimen must be a folder or a file: {d}")
     return d
 
 
@@ -92,9 +92,12 @@ def cmd_prom(args):
     specimen = _load_specimen(specimen_dir)
     trajectory = load_trajectory(specimen, args.trajectory)  # fail before building anything
     params = _parse_params(args.param)
+    from .specimen import specimen_file
+
     is_default = args.specimen is None or (
         build.default_specimen() is not None
-        and Path(specimen_dir).resolve() == build.default_specimen().resolve()
+        and specimen_file(specimen_dir).resolve()
+        == specimen_file(build.default_specimen()).resolve()
     )
     out = (
         Path(args.out)

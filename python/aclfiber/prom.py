@@ -184,9 +184,11 @@ def run_parameters(md, specimen, specimen_dir, params=None):
     specimen even through an FMU that embeds another one."""
     known = {v.name for v in md.modelVariables if v.causality == "parameter"}
     out = {}
-    if "specimen" in known:
-        folder = getattr(specimen, "folder", None) or Path(specimen_dir)
-        out["specimen"] = str(Path(folder).resolve())
+    if "specimen" in known:  # the folder, or the file where it is not the folder's specimen.txt
+        path = getattr(specimen, "path", None)
+        where = path if path is not None and path.name != "specimen.txt" else None
+        where = where or getattr(specimen, "folder", None) or Path(specimen_dir)
+        out["specimen"] = str(Path(where).resolve())
     out.update(params or {})
     return out
 

@@ -7,6 +7,7 @@ environment variable ACL_REQUIRE_FMU is set (then they fail).
 
 import csv
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -301,7 +302,7 @@ def test_cli_help():
 def test_cli_missing_specimen(tmp_path):
     r = run_cli("prom", "--specimen", tmp_path / "no_such_specimen", "--out", tmp_path / "o")
     assert r.returncode == 2
-    assert "specimen folder not found" in r.stderr
+    assert "specimen folder or file not found" in r.stderr
     assert "Traceback" not in r.stderr
 
 
@@ -362,6 +363,25 @@ def test_cli_fiber_count_mismatch(tmp_path, specimen):
     assert r.returncode == 2, r.stderr
     assert "built for" in r.stderr and "has 3" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def test_cli_accepts_a_specimen_file(tmp_path):
+    """--specimen takes a file as well as a folder: the default specimen's
+    specimen.txt is the default specimen (its dist/ FMU, nothing built), and
+    a copy under another name runs through the FMU as that file."""
+    require()
+    r = run_cli(
+        "prom", "--specimen", SPECIMEN / "specimen.txt", "--out", tmp_path / "a", "--no-plots"
+    )
+    assert r.returncode == 0, r.stderr
+    assert json.loads((tmp_path / "a" / "summary.json").read_text())["fmu"] == str(FMU2.resolve())
+    other = tmp_path / "knee.txt"
+    shutil.copy(SPECIMEN / "specimen.txt", other)
+    shutil.copytree(SPECIMEN / "trajectories", tmp_path / "trajectories")
+    r = run_cli("prom", "--specimen", other, "--fmu", FMU2, "--out", tmp_path / "b", "--no-plots")
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "b" / "summary.json").read_text())
+    assert s["parameters"]["specimen"] == str(other.resolve())
 
 
 def test_cli_exit_codes(tmp_path):
