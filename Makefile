@@ -2,9 +2,18 @@
 PYTHON   ?= python3
 VENV     := .venv
 PY       := $(VENV)/bin/python
-SPECIMEN ?= data/specimens/human_lenhart2015
+DEFAULT_SPECIMEN := data/specimens/human_lenhart2015
+SPECIMEN ?= $(DEFAULT_SPECIMEN)
 BUILD    := build
 BUILD_SAN := build-sanitize
+# Another specimen's FMUs go beside the default ones, never over them.
+ifeq ($(abspath $(SPECIMEN)),$(abspath $(DEFAULT_SPECIMEN)))
+FMU_BUILD := $(BUILD)
+FMU_DIST  := dist
+else
+FMU_BUILD := build/specimens/$(notdir $(abspath $(SPECIMEN)))
+FMU_DIST  := dist/$(notdir $(abspath $(SPECIMEN)))
+endif
 
 .PHONY: setup setup-test fmu demo check test test-deps sanitize bitcompare format format-check clean
 
@@ -25,13 +34,14 @@ $(VENV)/.installed-test: $(VENV)/.installed
 	touch $@
 
 fmu: setup
-	cmake -S buildscripts -B $(BUILD) -DPython3_EXECUTABLE=$(abspath $(PY)) \
-	      -DSPECIMEN=$(abspath $(SPECIMEN)) -DCMAKE_BUILD_TYPE=Release
-	cmake --build $(BUILD) -j 2
-	cmake --build $(BUILD) --target fmus
+	cmake -S buildscripts -B $(FMU_BUILD) -DPython3_EXECUTABLE=$(abspath $(PY)) \
+	      -DSPECIMEN=$(abspath $(SPECIMEN)) -DFMU_OUTPUT_DIR=$(abspath $(FMU_DIST)) \
+	      -DCMAKE_BUILD_TYPE=Release
+	cmake --build $(FMU_BUILD) -j 2
+	cmake --build $(FMU_BUILD) --target fmus
 
 demo: fmu
-	$(VENV)/bin/aclfiber prom --specimen $(SPECIMEN) --fmu dist/ACLFiber_fmi2.fmu --out results/prom
+	$(VENV)/bin/aclfiber prom --specimen $(SPECIMEN) --fmu $(FMU_DIST)/ACLFiber_fmi2.fmu
 
 # The Python tests run on both cores (pytest-xdist), a test file per worker,
 # so that a file's module fixtures (a quick bench, a stability run) run once.

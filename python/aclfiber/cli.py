@@ -74,6 +74,29 @@ def _load_specimen(d):
         raise
 
 
+def _refuse_other_run(out, planned, force):
+    """A UsageError if `out` holds the results of another PROM (another
+    specimen, trajectory, FMU or --param values) and not --force: rerunning
+    the same run replaces its results, another run needs its own folder."""
+    import json
+
+    try:
+        before = json.loads((out / "summary.json").read_text()).get("run")
+    except (OSError, ValueError):
+        return
+    if force or before is None or before == planned:
+        return
+    differ = ", ".join(
+        f"{k} {before.get(k)!r} there, {planned[k]!r} now"
+        for k in planned
+        if before.get(k) != planned[k]
+    )
+    raise UsageError(
+        f"{out} holds the results of another run ({differ}); give --out DIR for this one, "
+        "or --force to replace them"
+    )
+
+
 def _shipped_fmu(version):
     """The default specimen's FMU of the default build, or None."""
     from .build import fmu_path
@@ -123,6 +146,16 @@ def cmd_prom(args):
         say.note(f"building the FMI {args.fmi} FMU for {specimen.name} (reused if up to date) ...")
         fmu_path = build.build_fmu(specimen_dir, fmi_version=args.fmi, jobs=args.jobs)
 
+    _refuse_other_run(
+        out,
+        prom.run_identity(
+            str(Path(specimen_dir).resolve()),
+            trajectory.name,
+            params,
+            str(Path(fmu_path).resolve()),
+        ),
+        args.force,
+    )
     say.note(f"PROM of {specimen.name} through {fmu_path}")
     try:
         results = prom.run_prom(
@@ -553,6 +586,12 @@ def make_parser():
         default=[],
         help="set an FMU parameter, e.g. --param stiffness=2e5 --param "
         "solver=implicit (repeatable; see 'aclfiber info FMU')",
+    )
+    pr.add_argument(
+        "--force",
+        action="store_true",
+        help="replace the results of another run in the output folder (without it, a folder "
+        "holding another specimen's, trajectory's, FMU's or --param values' results is refused)",
     )
     pr.add_argument(
         "--animate",

@@ -313,7 +313,25 @@ def summarize(results, specimen=None):
     }
     summary["parameters"] = meta.get("parameters", {})
     summary["parameter_choices"] = meta.get("parameter_choices", {})
+    summary["run"] = run_identity(
+        meta.get("specimen_path"),
+        meta.get("trajectory"),
+        meta.get("parameters_set", {}),
+        meta.get("fmu"),
+    )
     return summary
+
+
+def run_identity(specimen_path, trajectory, params, fmu):
+    """What makes two PROM runs the same run (aclfiber prom refuses to
+    overwrite the results of another without --force)."""
+    return {
+        "specimen": str(specimen_path),
+        "trajectory": trajectory,
+        # the specimen parameter is the specimen above
+        "parameters_set": {k: str(v) for k, v in (params or {}).items() if k != "specimen"},
+        "fmu": str(fmu),
+    }
 
 
 def _fmt(x, scale=1.0, digits=4):

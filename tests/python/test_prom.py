@@ -384,6 +384,25 @@ def test_cli_accepts_a_specimen_file(tmp_path):
     assert s["parameters"]["specimen"] == str(other.resolve())
 
 
+def test_cli_keeps_another_runs_results(tmp_path):
+    """A second PROM into the same folder: the same run replaces its results;
+    other --param values are refused (exit 2, naming what differs) unless
+    --force."""
+    require()
+    out = tmp_path / "o"
+    common = ["prom", "--fmu", FMU2, "--out", out, "--no-plots", "-q"]
+    assert run_cli(*common).returncode == 0
+    assert run_cli(*common).returncode == 0  # the same run again
+    r = run_cli(*common, "--param", "stiffnessScale=2")
+    assert r.returncode == 2, r.stderr
+    assert "holds the results of another run" in r.stderr and "stiffnessScale" in r.stderr
+    assert json.loads((out / "summary.json").read_text())["run"]["parameters_set"] == {}
+    r = run_cli(*common, "--param", "stiffnessScale=2", "--force")
+    assert r.returncode == 0, r.stderr
+    run = json.loads((out / "summary.json").read_text())["run"]
+    assert run["parameters_set"] == {"stiffnessScale": "2"}
+
+
 def test_cli_exit_codes(tmp_path):
     """2 for a parameter value the FMU refuses (a wrong input, with the
     FMU's reason), 1 where the model refuses a step (its reason too)."""
