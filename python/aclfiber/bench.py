@@ -115,6 +115,7 @@ class _Context:
         self.budget_s = budget_s
         # references: at least 30 s in --quick, unbounded in a full run
         self.reference_budget_s = max(budget_s, 30.0) if quick else math.inf
+        self.failed_references = []  # a failed reference leaves its scenario without errors
         self.specimen = load_specimen(self.specimen_dir)
         self.trajectory = load_trajectory(self.specimen)
         md = fmu_mod.read_description(self.fmu_file)
@@ -203,6 +204,8 @@ def work_precision(ctx: _Context, scenarios: dict):
                 label=f"reference check implicit relTol={q['relTol']:g} absTol={q['absTol']:g}",
                 budget_s=ctx.reference_budget_s,
             )
+        if ref.failed:
+            ctx.failed_references.append(f"{name}: {ref.failure}")
         peak = peak_force(ref)
         entry = {"run": None, "check": None, "uncertainty": None, "peak_force_N": peak}
         ref.errors = {
@@ -818,7 +821,7 @@ def run_bench(
 ) -> dict:
     """Run the whole bench; returns the JSON-ready document (see
     :func:`aclfiber.bench_report.write_outputs`).  ``progress``: callable(text), one line per run.
-    ``budget_s``: wall-time limit of one run's stepping loop (default 900 s,
+    ``budget_s``: CPU-time limit of one run's stepping loop (default 900 s,
     quick 5 s); past it the run is recorded as failed.  ``ipopt``: run the
     IPOPT comparison (default: yes, in quick only over the first 11 poses).
     ``instructions``: the callgrind count of :mod:`aclfiber.bench_instructions`
@@ -873,6 +876,8 @@ def run_bench(
                 "fibers": ctx.n_fibers,
                 "quick": bool(quick),
                 "run_budget_s": budget_s,
+                "run_budget_note": "CPU seconds of one run's stepping loop",
+                "failed_references": ctx.failed_references,
                 "parameters_set": {k: str(v) for k, v in ctx.base.items()},
                 "runs": ctx.runs,
                 "bench_wall_s": None,

@@ -335,7 +335,8 @@ def run_case(
     Initialization solves the first communication point; then each point k
     is set and reached by doStep(t[k-1], t[k] - t[k-1]).  A Discard (or any
     FMUError) after the FMU is set up ends the run as failed; so does the
-    stepping loop taking longer than ``budget_s`` of wall time.  ``heartbeat``:
+    stepping loop taking more than ``budget_s`` of CPU time (of this process,
+    where the FMU runs: unlike wall time, not lengthened by a loaded machine).  ``heartbeat``:
     callable(text), told where a long run is every ``heartbeat_s`` seconds."""
     params = dict(base_parameters or {})
     params.update(parameters)
@@ -352,9 +353,10 @@ def run_case(
         forces[k] = a[lay.force]
         if shapes is not None:
             shapes[k] = a[lay.shape]
-        now = time.perf_counter()
+        now, cpu = time.perf_counter(), time.process_time()
         if k == 0:
             clock["start"] = clock["beat"] = now
+            clock["cpu"] = cpu
             run.init_iterations = int(v[lay.iterations])
             return None
         run.steps += int(v[lay.steps])
@@ -366,9 +368,9 @@ def run_case(
                 f"    ... t = {times[k]:.4g} of {times[-1]:.4g} s after "
                 f"{now - clock['start']:.0f} s, {run.steps} steps"
             )
-        if budget_s is not None and now - clock["start"] > budget_s and k < n - 1:
+        if budget_s is not None and cpu - clock["cpu"] > budget_s and k < n - 1:
             return (
-                f"time budget of {budget_s:g} s exceeded at t = {times[k]:.6g} s "
+                f"CPU-time budget of {budget_s:g} s exceeded at t = {times[k]:.6g} s "
                 f"(point {k} of {n - 1})"
             )
         return None

@@ -388,7 +388,13 @@ def cmd_bench(args):
         f"wrote {len(written)} files to {out} "
         f"({doc['metadata']['runs']} runs, {doc['metadata']['bench_wall_s']:.0f} s)"
     )
-    return EXIT_OK
+    failed = doc["metadata"]["failed_references"]
+    for why in failed:
+        print(
+            f"aclfiber bench: a reference failed, its scenario has no errors: {why}",
+            file=sys.stderr,
+        )
+    return EXIT_FAILED if failed else EXIT_OK
 
 
 def _bench_instructions(args, fmu_path, specimen_dir, say):

@@ -45,6 +45,26 @@ def _number(x):
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def test_failed_reference_fails_the_command(quick, monkeypatch, tmp_path, capsys):
+    """A reference that fails (here: the quick run's document with one
+    recorded as failed) leaves its scenario without errors: the command
+    says so and exits 1."""
+    import copy
+
+    from aclfiber import cli
+
+    _, doc, _ = quick
+    assert doc["metadata"]["failed_references"] == []
+    failed = copy.deepcopy(doc)
+    failed["metadata"]["failed_references"] = ["prom-dynamic: CPU-time budget of 30 s exceeded"]
+    monkeypatch.setattr(bench, "run_bench", lambda *a, **k: failed)
+    code = cli.main(
+        ["bench", "--quick", "--fmu", str(FMU2), "--out", str(tmp_path), "--no-plots", "-q"]
+    )
+    assert code == 1
+    assert "a reference failed" in capsys.readouterr().err
+
+
 def test_metadata(quick):
     _, doc, _ = quick
     md = doc["metadata"]
