@@ -1,7 +1,7 @@
 """The ligament through a PROM as an animated GIF (``aclfiber prom --animate``).
 
 Each frame draws the fibers through the FMU's ``fiber[i].shape`` output
-(femur frame, mm, the view of Fig. 19: :func:`aclfiber.plots._view_axes`),
+(femur frame, mm, the view of Fig. 19: :data:`aclfiber.plots.VIEW_AXES`),
 coloured by their tension ``fiber[i].force`` on one colour scale for the
 whole run, with a colour bar; a fiber that carries no tension (slack, or in
 the mN compression of a buckled fiber) is drawn grey and dashed.  Written
@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import _names, _view_axes, fiber_shapes
+from .plots import SLACK_N, VIEW_AXES, VIEW_MIRRORED, _names, fiber_shapes
 
 SLACK = "0.6"  # the colour of a fiber without tension
 
@@ -54,7 +54,7 @@ def write_animation(
     cmap = colormaps["plasma"]
     names = _names(specimen, nf)
 
-    perm, odd = _view_axes(shapes[0, :, 0, :], shapes[:, :, -1, :])
+    perm, odd = VIEW_AXES, VIEW_MIRRORED
     mm = shapes[..., list(perm)] * 1e3
     pts = mm.reshape(-1, 3)
     margin = 0.05 * (pts.max(0) - pts.min(0)).max() + 1e-9
@@ -63,7 +63,7 @@ def write_animation(
     fig = Figure(figsize=(8.0, 6.4), dpi=100, layout="constrained")
     ax = fig.add_subplot(projection="3d")
     bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=ax, shrink=0.7, pad=0.08)
-    bar.set_label("fiber tension (N); grey dashed: no tension")
+    bar.set_label(f"fiber tension (N); grey dashed: below {SLACK_N:g} N (slack)")
     fig.suptitle(
         f"{getattr(specimen, 'name', 'specimen')} through its PROM (femur frame; "
         "triangles femoral, circles tibial insertions)",
@@ -74,7 +74,7 @@ def write_animation(
         ax.cla()
         for i in range(nf):
             line = mm[k, i]
-            taut = force[k, i] > 0.0
+            taut = force[k, i] > SLACK_N
             ax.plot(
                 line[:, 0],
                 line[:, 1],
@@ -96,10 +96,10 @@ def write_animation(
         ax.view_init(elev=12, azim=-75)
         for setter, a in zip((ax.set_xlabel, ax.set_ylabel, ax.set_zlabel), perm):
             setter(f"{'xyz'[a]} (mm)")
-        slack = [names[i] for i in range(nf) if not force[k, i] > 0.0]
+        slack = [names[i] for i in range(nf) if not force[k, i] > SLACK_N]
         ax.set_title(
             f"flexion {flexion[k]:.1f} deg, ACL force {total[k]:.1f} N; "
-            f"without tension: {', '.join(slack) if slack else 'none'}",
+            f"slack: {', '.join(slack) if slack else 'none'}",
             fontsize=10,
         )
 

@@ -176,6 +176,17 @@ def fiber_shapes(results, picks):
     return None if not np.any(out) else out
 
 
+def _fiber_forces(results, picks):
+    """(len(picks), n_fibers) of fiber[i].force, or None without them."""
+    names = results.dtype.names
+    nf = 0
+    while f"fiber[{nf + 1}].force" in names:
+        nf += 1
+    if nf == 0:
+        return None
+    return np.array([[results[f"fiber[{i + 1}].force"][k] for i in range(nf)] for k in picks])
+
+
 def choose_poses(flexion_deg, count=4):
     """Indices of `count` samples spread evenly over the flexion range."""
     flexion_deg = np.asarray(flexion_deg, dtype=float)
@@ -222,20 +233,39 @@ def _save(fig, path):
     return Path(path)
 
 
-def plot_fiber_quantity(results, specimen, quantity, indices, path, title, ylabel, scale=1.0):
-    """Plot fiber[i].<quantity> of the given fibers against flexion."""
+def plot_fiber_quantity(
+    results, specimen, quantity, indices, path, title, ylabel, scale=1.0, ylim=None, relative=False
+):
+    """Plot fiber[i].<quantity> of the given fibers against flexion.
+
+    relative: the change from the first pose (its value, mm, in the legend;
+    for lengths).
+    ylim: the y range (shared by the figures of one quantity).  Forces get
+    the compression band: below 0 a fiber is slack, buckled or held by the
+    ground substance, and carries at most its Euler load (mN)."""
     flex = results["flexion_deg"]
     names = _names(specimen)
     fig, ax = _figure(title, ylabel=ylabel)
     for i in indices:
-        col = f"fiber[{i + 1}].{quantity}"
-        ax.plot(
-            flex,
-            results[col] * scale,
-            marker=".",
-            markersize=3,
-            linewidth=1.2,
-            label=names[i] if i < len(names) else f"fiber {i + 1}",
+        y = results[f"fiber[{i + 1}].{quantity}"] * scale
+        label = names[i] if i < len(names) else f"fiber {i + 1}"
+        if relative:
+            label += f" ({y[0]:.1f} mm at {flex[0]:.0f} deg)"  # lengths, mm
+            y = y - y[0]
+        ax.plot(flex, y, marker=".", markersize=3, linewidth=1.2, label=label)
+    if ylim is not None:
+        ax.set_ylim(ylim)
+    if quantity == "force":
+        bottom = ax.get_ylim()[0]
+        if bottom < 0.0:
+            ax.axhspan(bottom, 0.0, color="0.88", zorder=0, label="compression")
+            ax.set_ylim(bottom=bottom)
+        ax.axhline(0.0, color="0.3", linewidth=0.8)
+        fig.supxlabel(
+            "Below 0: compression, of a slack fiber only (buckled, or held by the ground "
+            "substance): at most its Euler load, mN. Same y range in Figs. 13-15.",
+            fontsize=7,
+            color="0.3",
         )
     if indices:
         ax.legend(title="fiber", fontsize=8, ncol=2 if len(indices) > 6 else 1)
@@ -244,6 +274,21 @@ def plot_fiber_quantity(results, specimen, quantity, indices, path, title, ylabe
             0.5, 0.5, "no fiber in this group", ha="center", va="center", transform=ax.transAxes
         )
     return _save(fig, path)
+
+
+def _shared_range(results, quantity, indices, scale):
+    """A y range for every figure of a quantity: its extremes over the fibers
+    shown, with a margin; for forces from a little below 0 (the compression
+    band shows) to at least 1 N."""
+    cols = [results[f"fiber[{i + 1}].{quantity}"] * scale for i in indices]
+    if not cols:
+        return None
+    lo, hi = float(min(c.min() for c in cols)), float(max(c.max() for c in cols))
+    if quantity == "force":
+        hi = max(hi, 1.0)
+        return (min(lo * 1.1, -0.04 * hi), 1.05 * hi)
+    pad = 0.05 * (hi - lo) or 0.5
+    return (lo - pad, hi + pad)
 
 
 def plot_resultant_force(results, specimen, path):
@@ -308,45 +353,49 @@ def plot_volume(results, specimen, path):
     return _save(fig, path)
 
 
-def _view_axes(fem, tib):
-    """Display axes for Fig. 19: (horizontal, depth, vertical) specimen axes
-    and whether that order mirrors the specimen frame.
-
-    Vertical: the axis along which the fibers run most (femoral -> tibial on
-    average).  Depth (the viewing direction): of the two others, the one
-    along which the tibial insertions move least over the PROM, so the plane
-    of motion (the sagittal plane for a knee) faces the viewer."""
-    v = int(np.argmax(np.abs((tib.mean(0) - fem).mean(0))))
-    others = [a for a in range(3) if a != v]
-    spread = [float(tib[:, :, a].std(axis=0).mean()) for a in others]
-    w = others[int(np.argmin(spread))]
-    u = others[0] if others[1] == w else others[1]
-    perm = (u, w, v)
-    odd = perm not in ((0, 1, 2), (1, 2, 0), (2, 0, 1))
-    return perm, odd
+# The 3D views (Fig. 19, the animation): the same for every specimen, in the
+# femur frame's convention of the specimens (data/README.md: x anterior,
+# y proximal, z lateral): anterior to the right, proximal up, looking along
+# the lateral axis.  (x, z, y) as display (X, Y, Z) is a reflection, so the
+# depth axis is inverted to keep the picture right-handed (not mirrored).
+VIEW_AXES = (0, 2, 1)
+VIEW_MIRRORED = True
+# Below this tension a fiber is drawn as slack (grey, dashed): under the
+# ground substance a slack fiber's force is of the order of mN.
+SLACK_N = 0.1
 
 
 def plot_ligament_3d(
-    specimen, poses, flexion_deg, path, knots=None, title=None, source="given knots"
+    specimen, poses, flexion_deg, path, knots=None, title=None, source="given knots", forces=None
 ):
-    """Fig. 19: the fibers at a few poses, femur frame, mm.
+    """Fig. 19: the fibers at a few poses, femur frame, mm, one large panel
+    per pose, the same box and view (VIEW_AXES) in every panel.
 
     poses: (k, 4, 4) tibia poses of the chosen samples; flexion_deg: (k,).
     knots: None (straight chords between the insertions are drawn) or, per
     chosen pose, an (n_fibers, M, 3) array of points along each fiber (m);
-    source names them in the title.  The view is chosen by
-    :func:`_view_axes`; axes keep their specimen names and the picture is
-    never mirrored."""
+    source names them in the title.  forces: (k, n_fibers) tensions (N):
+    fibers coloured on one scale with a colour bar, slack ones grey and
+    dashed; None: a colour per fiber with a legend."""
     from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import Normalize
+    from matplotlib.ticker import MaxNLocator
 
     poses = np.asarray(poses, dtype=float)
     k = len(poses)
     fem, tib = insertion_positions(specimen, poses)
     nf = len(fem)
     names = _names(specimen, nf)
-    cmap = colormaps["tab10" if nf <= 10 else "tab20"]
-    colors = [cmap(i % cmap.N) for i in range(nf)]
-    perm, odd = _view_axes(fem, tib)
+    if forces is not None:
+        forces = np.asarray(forces, dtype=float)
+        peak = float(forces.max())
+        norm = Normalize(vmin=0.0, vmax=peak if peak > 0.0 else 1.0)
+        cmap = colormaps["plasma"]
+    else:
+        table = colormaps["tab10" if nf <= 10 else "tab20"]
+        colors = [table(i % table.N) for i in range(nf)]
+    perm = VIEW_AXES
     axis_names = [f"{'xyz'[a]} (mm)" for a in perm]
 
     def show(p):  # specimen coordinates (m) -> display coordinates (mm)
@@ -357,42 +406,48 @@ def plot_ligament_3d(
     if knots is not None:
         pts += [show(kn).reshape(-1, 3) for kn in knots]
     allp = np.vstack(pts)
-    center = (allp.max(0) + allp.min(0)) / 2
-    half = (allp.max(0) - allp.min(0)).max() / 2 * 1.05 + 1e-9
+    margin = 0.05 * (allp.max(0) - allp.min(0)).max() + 1e-9
+    lo, hi = allp.min(0) - margin, allp.max(0) + margin
 
     cols = 2 if k > 1 else 1
     nrows = int(np.ceil(k / cols))
-    fig = Figure(figsize=(5.2 * cols, 4.6 * nrows + 0.6), dpi=110, layout="constrained")
+    fig = Figure(figsize=(6.4 * cols + 1.0, 5.6 * nrows + 0.8), dpi=110, layout="constrained")
+    axes = []
     for p in range(k):
         ax = fig.add_subplot(nrows, cols, p + 1, projection="3d")
+        axes.append(ax)
         for i in range(nf):
-            if knots is not None:
-                line = show(knots[p][i])
+            line = show(knots[p][i]) if knots is not None else show(np.vstack([fem[i], tib[p, i]]))
+            if forces is None:
+                style = {
+                    "color": colors[i],
+                    "linewidth": 1.5,
+                    "label": names[i] if p == 0 else None,
+                }
+            elif forces[p, i] > SLACK_N:
+                style = {"color": cmap(norm(forces[p, i])), "linewidth": 2.4}
             else:
-                line = show(np.vstack([fem[i], tib[p, i]]))
-            ax.plot(
-                line[:, 0],
-                line[:, 1],
-                line[:, 2],
-                color=colors[i],
-                linewidth=1.5,
-                label=names[i] if p == 0 else None,
-            )
+                style = {"color": "0.6", "linewidth": 1.2, "linestyle": "--"}
+            ax.plot(line[:, 0], line[:, 1], line[:, 2], **style)
         for ring, marker in ((show(fem), "^"), (show(tib[p]), "o")):
             closed = np.vstack([ring, ring[:1]])
             ax.plot(closed[:, 0], closed[:, 1], closed[:, 2], color="0.4", linewidth=0.8)
-            ax.scatter(ring[:, 0], ring[:, 1], ring[:, 2], color=colors, marker=marker, s=12)
-        ax.set_xlim(center[0] - half, center[0] + half)
-        ax.set_ylim(center[1] - half, center[1] + half)
-        ax.set_zlim(center[2] - half, center[2] + half)
-        if odd:
-            ax.invert_yaxis()  # keeps the view right-handed: no mirror image
-        ax.set_box_aspect((1, 1, 1))
+            ax.scatter(ring[:, 0], ring[:, 1], ring[:, 2], color="0.2", marker=marker, s=12)
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        if VIEW_MIRRORED:
+            ax.invert_yaxis()
+        ax.set_box_aspect(tuple(hi - lo))
+        ax.yaxis.set_major_locator(MaxNLocator(3))  # the depth axis is short: few ticks
         ax.view_init(elev=12, azim=-75)
         ax.set_xlabel(axis_names[0])
         ax.set_ylabel(axis_names[1])
         ax.set_zlabel(axis_names[2])
-        ax.set_title(f"flexion {float(flexion_deg[p]):.1f} deg", fontsize=9)
+        label = f"flexion {float(flexion_deg[p]):.1f} deg"
+        if forces is not None:
+            label += f", ACL {float(np.clip(forces[p], 0.0, None).sum()):.1f} N (sum of tensions)"
+        ax.set_title(label, fontsize=10)
     name = getattr(specimen, "name", "specimen")
     what = (
         f"fibers drawn through {source}"
@@ -402,12 +457,18 @@ def plot_ligament_3d(
     )
     fig.suptitle(
         title
-        or f"Fig. 19 - ACL deformations during PROM, {name} (femur frame; "
-        f"triangles femoral, circles tibial insertions)\n{what}",
-        fontsize=9,
+        or f"Fig. 19 - ACL deformations during PROM, {name} (femur frame: x anterior, y proximal, "
+        f"z lateral; triangles femoral, circles tibial insertions)\n{what}",
+        fontsize=10,
     )
-    handles, labels = fig.axes[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize=7)
+    if forces is not None:
+        bar = fig.colorbar(ScalarMappable(norm=norm, cmap=cmap), ax=axes, shrink=0.6)
+        bar.set_label(f"fiber tension (N); grey dashed: below {SLACK_N:g} N (slack)")
+    else:
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(
+            handles, labels, loc="outside lower center", ncol=min(len(labels), 6), fontsize=7
+        )
     return _save(fig, path)
 
 
@@ -425,6 +486,12 @@ def plot_all(results, specimen, out_dir, trajectory=None, knots=None, poses_3d=4
     groups = fiber_groups(specimen)
     paths = []
     for numbers, quantity, ylabel, scale, stem, caption in _FIBER_FIGS:
+        every = sorted({i for g in ("anterior", "posterior", "medial_lateral") for i in groups[g]})
+        # lengths: their change over the PROM (the fibers differ by more than they change)
+        relative = quantity == "length"
+        ylim = None if relative else _shared_range(results, quantity, every, scale)
+        if relative:
+            ylabel = "length change from the first pose (mm)"
         for number, group in zip(numbers, ("anterior", "posterior", "medial_lateral")):
             idx = groups[group]
             title = (
@@ -445,6 +512,8 @@ def plot_all(results, specimen, out_dir, trajectory=None, knots=None, poses_3d=4
                     title,
                     ylabel,
                     scale,
+                    ylim=ylim,
+                    relative=relative,
                 )
             )
     paths.append(plot_resultant_force(results, specimen, out_dir / "fig16_resultant_force.png"))
@@ -469,6 +538,7 @@ def plot_all(results, specimen, out_dir, trajectory=None, knots=None, poses_3d=4
                 out_dir / "fig19_ligament_3d.png",
                 knots=sel,
                 source=source,
+                forces=_fiber_forces(results, picks),
             )
         )
     return paths
