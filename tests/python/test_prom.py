@@ -14,7 +14,7 @@ import pytest
 
 from fmus import FMU2, FMU3, SPECIMEN, require, run_cli
 
-from aclfiber import fmu as fmu_mod, plots, prom  # noqa: E402
+from aclfiber import build, fmu as fmu_mod, plots, prom  # noqa: E402
 from aclfiber.specimen import load_specimen, write_specimen  # noqa: E402
 from aclfiber.trajectory import load_trajectory  # noqa: E402
 
@@ -374,7 +374,8 @@ def test_cli_accepts_a_specimen_file(tmp_path):
         "prom", "--specimen", SPECIMEN / "specimen.txt", "--out", tmp_path / "a", "--no-plots"
     )
     assert r.returncode == 0, r.stderr
-    assert json.loads((tmp_path / "a" / "summary.json").read_text())["fmu"] == str(FMU2.resolve())
+    used = json.loads((tmp_path / "a" / "summary.json").read_text())["fmu"]
+    assert used == str(build.fmu_path(2).resolve())  # the default build's (dist/), not a new one
     other = tmp_path / "knee.txt"
     shutil.copy(SPECIMEN / "specimen.txt", other)
     shutil.copytree(SPECIMEN / "trajectories", tmp_path / "trajectories")
