@@ -75,7 +75,8 @@ test: test-deps format-check fmu sanitize
 	bash buildscripts/fuzz.sh 30
 	bash buildscripts/valgrind_prom.sh $(BUILD)
 
-# The C tests again, and the FMI-interface, PROM, state, derivative, knee,
+# The C tests again (their PROM driver runs a whole PROM under the
+# sanitizers), and the FMI-level tests: interface, state, derivative, knee,
 # FMI-misuse and specimen-file tests and a short coupled drawer test (aclfiber drawer: both FMUs, the
 # stiffness-corrected coupling) through FMUs built with AddressSanitizer and
 # UndefinedBehaviorSanitizer (any finding fails).
@@ -96,7 +97,7 @@ sanitize: setup-test
 	ctest --test-dir $(BUILD_SAN) --output-on-failure -j 2
 	LD_PRELOAD=$(SAN_PRELOAD) ASAN_OPTIONS=detect_leaks=0 ACL_REQUIRE_FMU=1 \
 	    ACL_FMU_DIR=$(abspath $(BUILD_SAN))/dist \
-	    $(PYTEST) tests/python/test_fmu_interface.py tests/python/test_prom.py \
+	    $(PYTEST) tests/python/test_fmu_interface.py \
 	        tests/python/test_fmu_state.py tests/python/test_directional_derivatives.py \
 	        tests/python/test_knee_fmu.py tests/python/test_fmi_misuse.py \
 	        tests/python/test_specimen_files.py -k "$(SAN_SKIP)"

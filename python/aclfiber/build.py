@@ -101,26 +101,35 @@ def specimen_build_dir(specimen_dir, root=None):
     return root / "build" / "specimens" / _safe(name)
 
 
-def _run(cmd, log, verbose):
+def _run(cmd, log, verbose, progress=None):
+    """Run cmd, its output into log (and stderr if verbose); progress(text)
+    sees CMake's "[ NN%] ..." lines as they come."""
     log.write("$ " + " ".join(map(str, cmd)) + "\n")
     log.flush()
-    proc = subprocess.run(
+    proc = subprocess.Popen(
         [str(c) for c in cmd], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True
     )
-    log.write(proc.stdout)
+    lines = []
+    for line in proc.stdout:
+        lines.append(line)
+        log.write(line)
+        if verbose:
+            sys.stderr.write(line)
+        if progress is not None and line.startswith("["):
+            progress("building: " + line.strip())
+    proc.wait()
     log.flush()
-    if verbose:
-        sys.stderr.write(proc.stdout)
     if proc.returncode != 0:
-        tail = "\n".join(proc.stdout.strip().splitlines()[-25:])
+        tail = "".join(lines[-25:]).strip()
         raise BuildError(
             f"{cmd[0]} failed (exit {proc.returncode}): {' '.join(map(str, cmd))}\n"
             f"{tail}\n(full log: {log.name})"
         )
 
 
-def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False):
+def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False, progress=None):
     """Build both FMUs for a specimen; returns {2: path, 3: path} in out_dir.
+    progress(text): told of the build's steps (CMake's percentages).
 
     out_dir defaults to the build folder's ``dist``; the build folder, to
     build/specimens/<name> of the repository, or of the current folder
@@ -156,9 +165,10 @@ def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False
             ],
             log,
             verbose,
+            progress,
         )
-        _run(["cmake", "--build", build_dir, "-j", str(jobs)], log, verbose)
-        _run(["cmake", "--build", build_dir, "--target", "fmus"], log, verbose)
+        _run(["cmake", "--build", build_dir, "-j", str(jobs)], log, verbose, progress)
+        _run(["cmake", "--build", build_dir, "--target", "fmus"], log, verbose, progress)
     result = {}
     for version in (2, 3):
         path = out_dir / f"ACLFiber_fmi{version}.fmu"
@@ -168,8 +178,10 @@ def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False
     return result
 
 
-def build_fmu(specimen_dir, out_dir=None, fmi_version=2, build_dir=None, jobs=2, verbose=False):
+def build_fmu(
+    specimen_dir, out_dir=None, fmi_version=2, build_dir=None, jobs=2, verbose=False, progress=None
+):
     """Build the FMUs for a specimen and return the path of the requested one."""
     if int(fmi_version) not in (2, 3):
         raise ValueError("fmi_version must be 2 or 3")
-    return build_fmus(specimen_dir, out_dir, build_dir, jobs, verbose)[int(fmi_version)]
+    return build_fmus(specimen_dir, out_dir, build_dir, jobs, verbose, progress)[int(fmi_version)]

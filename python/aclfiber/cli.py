@@ -144,7 +144,7 @@ def cmd_prom(args):
         fmu_path = _shipped_fmu(args.fmi)  # make demo's, or the installed package's
     else:
         say.note(f"building the FMI {args.fmi} FMU for {specimen.name} (reused if up to date) ...")
-        fmu_path = build.build_fmu(specimen_dir, fmi_version=args.fmi, jobs=args.jobs)
+        fmu_path = build.build_fmu(specimen_dir, fmi_version=args.fmi, jobs=args.jobs, progress=say)
 
     _refuse_other_run(
         out,
@@ -294,7 +294,11 @@ def cmd_build(args):
 
     specimen_dir = _specimen_dir(args.specimen)
     _load_specimen(specimen_dir)  # fail early, with the loader's message
-    paths = build.build_fmus(specimen_dir, out_dir=args.out, jobs=args.jobs, verbose=args.verbose)
+    status = Status(quiet=args.verbose)  # -v shows CMake's own output instead
+    paths = build.build_fmus(
+        specimen_dir, out_dir=args.out, jobs=args.jobs, verbose=args.verbose, progress=status
+    )
+    status.clear()
     for version in sorted(paths):
         print(paths[version])
     return EXIT_OK
@@ -528,7 +532,7 @@ def cmd_validate(args):
             raise UsageError(f"FMU not found: {pig_fmu}")
     else:
         say.note(f"building the FMI 2 FMU for {pig_dir.name} (reused if up to date) ...")
-        pig_fmu = build.build_fmu(pig_dir, fmi_version=2, jobs=args.jobs)
+        pig_fmu = build.build_fmu(pig_dir, fmi_version=2, jobs=args.jobs, progress=say)
     doc = validate.run_validation(
         fmu_path, specimen_dir, pig_dir, pig_fmu, quick=args.quick, progress=say
     )
@@ -774,7 +778,7 @@ def make_parser():
     sb.add_argument(
         "--quick",
         action="store_true",
-        help="both ends of most axes only (about a minute; run by make test)",
+        help="both ends of most axes only (measured 73 s on the 2-core VM; run by make test)",
     )
     sb.add_argument(
         "--solver",

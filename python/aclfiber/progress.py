@@ -44,11 +44,16 @@ class Status:
         bar = "#" * int(20 * frac)
         self._show(f"{what} {done}/{total} [{bar:<20}] {100 * frac:3.0f}%  {detail}")
 
+    def clear(self) -> None:
+        """Takes the status line away (before other output)."""
+        if self.shown:
+            self.stream.write("\r\x1b[K")
+            self.stream.flush()
+            self.shown = False
+
     def note(self, text: str) -> None:
         """A line that stays (not with --quiet)."""
         if self.quiet:
             return
-        if self.shown:
-            self.stream.write("\r\x1b[K")
-            self.shown = False
+        self.clear()
         print(text, file=self.stream, flush=True)

@@ -32,6 +32,9 @@ def test_status_on_a_terminal():
     )
     s.note("wrote 3 files")
     assert out.getvalue().endswith("\r\x1b[Kwrote 3 files\n")
+    s("building: [ 50%] core")
+    s.clear()
+    assert out.getvalue().endswith("\r\x1b[K") and "[ 50%] core" in out.getvalue()
 
 
 def test_status_off_a_terminal_and_quiet():
