@@ -725,7 +725,7 @@ def make_parser():
     bn.add_argument(
         "--quick",
         action="store_true",
-        help="coarser sweeps, fewer poses, resolution up to 160 knots (a few minutes)",
+        help="coarser sweeps, fewer poses, resolution up to 160 knots (measured 80 s on the 2-core VM)",
     )
     bn.add_argument(
         "--instructions",
