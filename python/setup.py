@@ -15,7 +15,6 @@ headers come from fmpy, a build requirement.
 
 import os
 import shutil
-import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -49,26 +48,14 @@ class BuildWithFMUs(build_py):
             )
         fmus = package / "fmus"
         shutil.rmtree(fmus, ignore_errors=True)
-        env = {
-            **os.environ,
-            "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")]),
-        }
+        # the aclfiber being built: its build module here, and for the
+        # build's Python steps (generate.py, python -m aclfiber.ssp)
+        sys.path.insert(0, str(HERE))
+        os.environ["PYTHONPATH"] = os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])
+        from aclfiber.build import build_fmus
+
         with tempfile.TemporaryDirectory(prefix="aclfiber-build-") as build:
-            for cmd in (
-                [
-                    "cmake",
-                    "-S",
-                    str(REPO / "buildscripts"),
-                    "-B",
-                    build,
-                    f"-DPython3_EXECUTABLE={sys.executable}",
-                    f"-DSPECIMEN={REPO / SPECIMEN}",
-                    f"-DFMU_OUTPUT_DIR={fmus}",
-                    "-DCMAKE_BUILD_TYPE=Release",
-                ],
-                ["cmake", "--build", build, "--target", "fmus", "-j", str(os.cpu_count() or 2)],
-            ):
-                subprocess.run(cmd, check=True, env=env)
+            build_fmus(REPO / SPECIMEN, out_dir=fmus, build_dir=build, jobs=os.cpu_count() or 2)
         shutil.rmtree(fmus / "cross-check", ignore_errors=True)  # the FMI cross-check tree
 
 

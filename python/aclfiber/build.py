@@ -167,8 +167,13 @@ def build_fmus(specimen_dir, out_dir=None, build_dir=None, jobs=2, verbose=False
             verbose,
             progress,
         )
-        _run(["cmake", "--build", build_dir, "-j", str(jobs)], log, verbose, progress)
-        _run(["cmake", "--build", build_dir, "--target", "fmus"], log, verbose, progress)
+        # the fmus target builds what the FMUs need (not the C tests)
+        _run(
+            ["cmake", "--build", build_dir, "--target", "fmus", "-j", str(jobs)],
+            log,
+            verbose,
+            progress,
+        )
     result = {}
     for version in (2, 3):
         path = out_dir / f"ACLFiber_fmi{version}.fmu"

@@ -155,19 +155,23 @@ def insertion_positions(specimen, poses):
     return fem, tib
 
 
+def _count(names, pattern):
+    """How many n = 1, 2, ... have pattern.format(n) among the column names."""
+    n = 0
+    while pattern.format(n + 1) in names:
+        n += 1
+    return n
+
+
 def fiber_shapes(results, picks):
     """The FMU's fiber.shape output at the given rows: (k, n_fibers, P, 3) in
     m, or None if the results have no shape columns or they are all zero
     (geometryOutputs off)."""
     names = results.dtype.names
-    nf = 0
-    while f"fiber[{nf + 1}].shape[1,1]" in names:
-        nf += 1
+    nf = _count(names, "fiber[{}].shape[1,1]")
     if nf == 0:
         return None
-    npts = 0
-    while f"fiber[1].shape[{npts + 1},1]" in names:
-        npts += 1
+    npts = _count(names, "fiber[1].shape[{},1]")
     out = np.zeros((len(picks), nf, npts, 3))
     for i in range(nf):
         for k in range(npts):
@@ -178,13 +182,10 @@ def fiber_shapes(results, picks):
 
 def _fiber_forces(results, picks):
     """(len(picks), n_fibers) of fiber[i].force, or None without them."""
-    names = results.dtype.names
-    nf = 0
-    while f"fiber[{nf + 1}].force" in names:
-        nf += 1
+    nf = _count(results.dtype.names, "fiber[{}].force")
     if nf == 0:
         return None
-    return np.array([[results[f"fiber[{i + 1}].force"][k] for i in range(nf)] for k in picks])
+    return np.stack([results[f"fiber[{i + 1}].force"][picks] for i in range(nf)], axis=1)
 
 
 def choose_poses(flexion_deg, count=4):

@@ -1300,29 +1300,33 @@ def _combined_markdown(doc) -> list:
         lines.append(f"| {x} | {g['cases']} | {g['solved']} | {g['refused']} | {g['failed']} |")
     kinds = [k for k, _ in REFUSAL_KINDS] + ["other"]
     kinds = [k for k in kinds if any(k in s[x]["combined_refused_by_kind"] for x in solvers)]
-    if kinds:
-        lines += [
-            "",
-            "Combined cases refused, by reason (from the FMU's message):",
-            "",
-            "| reason | " + " | ".join(solvers) + " |",
-            "|---" * (len(solvers) + 1) + "|",
-        ]
-        for k in kinds:
-            row = [str(s[x]["combined_refused_by_kind"].get(k, 0)) for x in solvers]
-            lines.append(f"| {k} | " + " | ".join(row) + " |")
     failures = sorted({k for x in solvers for k in s[x]["combined_failed_by_kind"]})
-    if failures:
+    for title, key, rows, cell in (
+        (
+            "Combined cases refused, by reason (from the FMU's message):",
+            "combined_refused_by_kind",
+            kinds,
+            str,
+        ),
+        (
+            "Combined cases **failed**, by reason (each listed below):",
+            "combined_failed_by_kind",
+            failures,
+            _cell,
+        ),
+    ):
+        if not rows:
+            continue
         lines += [
             "",
-            "Combined cases **failed**, by reason (each listed below):",
+            title,
             "",
             "| reason | " + " | ".join(solvers) + " |",
             "|---" * (len(solvers) + 1) + "|",
         ]
-        for k in failures:
-            row = [str(s[x]["combined_failed_by_kind"].get(k, 0)) for x in solvers]
-            lines.append(f"| {_cell(k)} | " + " | ".join(row) + " |")
+        for k in rows:
+            counts = [str(s[x][key].get(k, 0)) for x in solvers]
+            lines.append(f"| {cell(k)} | " + " | ".join(counts) + " |")
     outcome = {}
     for r in rs:
         mark = (

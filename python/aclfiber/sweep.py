@@ -291,7 +291,6 @@ def run_sample(task: Task) -> dict:
     """Runs one sample through every trajectory of the study; returns
     {"index", "values": {trajectory: (k, n_outputs)}, "error", "cpu_s"}."""
     from . import fmu as fmu_mod, stepping
-    from .prom import run_parameters
 
     c = time.process_time()
     specimen = load_specimen(task.specimen_dir)
@@ -299,8 +298,8 @@ def run_sample(task: Task) -> dict:
     out = {"index": task.index, "values": {}, "error": None}
     with tempfile.TemporaryDirectory(prefix="aclfiber-sweep-") as tmp:
         write_specimen(tmp, variant, comment=f"sample {task.index} of {task.study.name}")
-        md = fmu_mod.read_description(task.fmu)
-        params = {**run_parameters(md, variant, tmp), **task.study.parameters, **extra}
+        # the sample's specimen through the FMU's specimen parameter (as prom.run_parameters)
+        params = {"specimen": str(Path(tmp).resolve()), **task.study.parameters, **extra}
         for name, poses in task.poses.items():
             with fmu_mod.FMU(task.fmu) as f:
                 run = stepping.run(

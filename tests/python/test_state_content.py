@@ -209,17 +209,23 @@ START = np.array([0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
 JUMP = np.concatenate([[-0.01, 0.0, 0.0], START[3:]])
 
 
-def test_fmi2_step_failed_state_into_fmi3(md, unzipped, straight_specimen):
-    """Saved in FMI 2's 'step failed', set into FMI 3: step mode at the time
-    before the failed step; doStep works (before the fix: only terminate or
-    reset did)."""
-    a = _discarding(2, md, unzipped, straight_specimen)
+def _state_after_discard(version, md, unzipped, specimen):
+    """An instance of FMI `version` whose second step was discarded, and its
+    serialized state, got at the time before that step."""
+    a = _discarding(version, md, unzipped, specimen)
     a.set_pose(START)
     a.do_step()
     a.set_pose(JUMP)
     assert status_of(a.do_step) == DISCARD
     a.t -= 0.01
-    data = a.serialize(a.get_state())
+    return a, a.serialize(a.get_state())
+
+
+def test_fmi2_step_failed_state_into_fmi3(md, unzipped, straight_specimen):
+    """Saved in FMI 2's 'step failed', set into FMI 3: step mode at the time
+    before the failed step; doStep works (before the fix: only terminate or
+    reset did)."""
+    a, data = _state_after_discard(2, md, unzipped, straight_specimen)
     b = _discarding(3, md, unzipped, straight_specimen)
     b.set_state(b.deserialize(data))
     assert b.time() == pytest.approx(0.01, abs=1e-15)
@@ -237,13 +243,7 @@ def test_fmi2_step_failed_state_into_fmi3(md, unzipped, straight_specimen):
 def test_fmi3_state_after_discard_into_fmi2(md, unzipped, straight_specimen):
     """FMI 3 stays in step mode after a Discard: its state, set into FMI 2, is
     step mode too, and doStep works."""
-    a = _discarding(3, md, unzipped, straight_specimen)
-    a.set_pose(START)
-    a.do_step()
-    a.set_pose(JUMP)
-    assert status_of(a.do_step) == DISCARD
-    a.t -= 0.01
-    data = a.serialize(a.get_state())
+    a, data = _state_after_discard(3, md, unzipped, straight_specimen)
     b = _discarding(2, md, unzipped, straight_specimen)
     b.set_state(b.deserialize(data))
     assert b.time() == pytest.approx(0.01, abs=1e-15)
